@@ -1,0 +1,1 @@
+"""The operator's side and the composition root: CLI, API, viser view, Rerun recorder."""

@@ -1,0 +1,1 @@
+"""The simulated world: leg dynamics, pilots, SimPlant and the paper's scenarios."""
