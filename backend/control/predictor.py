@@ -1,0 +1,346 @@
+"""The interaction predictor (Sec. 2.1): an oscillator, a rhythmic DMP and what it learns from.
+
+Two learning modes, one per-tick path:
+
+``paper``
+    Eq. 3 as printed (features [z, sqrt(E0)]) learning, once per gait cycle,
+    the exoskeleton's recorded angle theta_d = theta (eq. 5, Alg. 1).  It replays
+    the exoskeleton's own lagging motion, so its torque tends to zero and MIP
+    tends to SAC (NOTES.md).
+
+``ilc`` (default)
+    Anticipates, in the spirit of iterative learning control.  From each gait
+    cycle n it learns the target
+
+        theta_target,n+1(phi) = theta_eff,n(phi) + L e_n(phi),
+
+    where e_n = theta_h - theta is recovered from the measured interaction
+    torque through the coupling impedance, k_b e' + k_c e = tau_h (eq. 13),
+    harmonic by harmonic; theta_eff = theta + a (theta_hat - theta) is the
+    prediction actually applied (a = authority), and the target is low-passed
+    to ``n_harmonics``.  With L ~ 2 the error contracts by
+    |1 - L K / (Z + 2K)| per cycle (NOTES.md): nearly dead-beat.  A gate on
+    the predictor's authority drops it to zero at once when the pilot leaves
+    the pattern learned in the last cycle (by more than the tolerance tied to
+    the change seen from one cycle to the next) and recovers it over
+    ``gate_recover`` seconds, so at a gait-pattern switch the pilot never
+    fights a stiff prediction of the old pattern.
+
+Threading: one control thread calls :meth:`DmpPredictor.step`; learning runs
+inside the step at a gait event (lockstep) or, with ``learn_async``, in a
+worker that hands the new weights back at a later tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..gains import Gains
+from ..params import Validated, choice, param
+from ..types import PlantState, Prediction
+from .dmp import TWO_PI, DmpParams, Oscillator, RhythmicDmp
+
+__all__ = ["PredictorParams", "DmpPredictor", "make_predictor", "PREDICTOR_MODES"]
+
+PREDICTOR_MODES = ("ilc", "paper")
+
+
+@dataclass(frozen=True)
+class PredictorParams(Validated):
+    """Configuration of the interaction predictor."""
+
+    mode: str = choice("ilc", PREDICTOR_MODES, doc="ilc: anticipating (default); paper: Sec. 2.1 as printed")
+    nominal_amplitude: float = param(math.pi / 6, lo=0.0, hi=1.5, unit="rad", doc="pre-training cycle: amplitude")
+    nominal_period: float = param(1.0, lo=0.2, hi=5.0, unit="s", doc="pre-training cycle: period (and the first tau)")
+    pretrain_passes: int = param(2, lo=0, hi=20, doc="LWR passes over the nominal cycle before the trial")
+    learn_passes: int = param(1, lo=1, hi=20, doc="LWR passes per gait cycle (Alg. 1 repeat)")
+    learn_eps: float = param(0.0, lo=0.0, hi=100.0, doc="stop repeating when the RMS residual of f is below this (Alg. 1, line 8)")
+    grid: int = param(256, lo=32, hi=4096, doc="phase samples per cycle used for learning")
+    n_harmonics: int = param(10, lo=1, hi=100, doc="ilc: harmonics kept in the learned target")
+    k_c_hat: float = param(100.0, lo=0.0, hi=1e5, lo_open=True, unit="N·m/rad", doc="ilc: coupling stiffness estimate (eq. 13)")
+    k_b_hat: float = param(10.0, lo=0.0, hi=1e4, unit="N·m·s/rad", doc="ilc: coupling damping estimate (eq. 13)")
+    error_source: str = choice("torque", ("torque", "angle"), doc="ilc: pilot error from tau_h (force sensor) or from theta_h (inclinometers)")
+    gate: bool = param(True, doc="ilc: gate the predictor's authority at pattern switches")
+    gate_pos_floor: float = param(2e-4, lo=0.0, hi=1.0, unit="rad", doc="gate: smallest position tolerance")
+    gate_vel_floor: float = param(4e-3, lo=0.0, hi=10.0, unit="rad/s", doc="gate: smallest velocity tolerance")
+    gate_noise_k: float = param(6.0, lo=0.0, hi=100.0, doc="gate: tolerance = this many RMS residuals of the pilot about its own pattern")
+    gate_change_k: float = param(0.0, lo=0.0, hi=10.0, doc="gate: plus this fraction of the largest cycle-to-cycle pattern change")
+    gate_recover: float = param(0.05, lo=0.0, hi=2.0, unit="s", doc="gate: time to recover full authority")
+    switch_period_change: float = param(0.03, lo=0.0, hi=1.0, doc="ilc: a gated cycle whose period changed by more than this fraction is a pattern switch (not learned from)")
+    changeover: float = param(0.25, lo=0.0, hi=1.0, doc="blend newly learned weights in over this fraction of a gait cycle")
+    min_period: float = param(0.2, lo=0.05, hi=10.0, unit="s", doc="shortest gait period accepted from the plantar sensor")
+    max_period: float = param(5.0, lo=0.1, hi=20.0, unit="s", doc="longest gait period accepted")
+
+
+class DmpPredictor:
+    """Oscillator + DMP + per-cycle learning.  See the module docstring.
+
+    Args:
+        params: predictor configuration.
+        dmp: DMP structure; ``features`` defaults to [z, sqrt(E0)] in ``paper`` mode.
+        dt: control period (s), sizes the cycle buffer.
+        learn_async: optional ``submit(fn) -> handle`` with ``handle.done()`` and
+            ``handle.result()`` (e.g. a ThreadPoolExecutor's submit) to run the
+            per-cycle learning off the control thread.
+    """
+
+    def __init__(
+        self,
+        params: PredictorParams | None = None,
+        dmp: DmpParams | None = None,
+        *,
+        dt: float = 1e-3,
+        learn_async: Callable | None = None,
+    ) -> None:
+        self.params = params if params is not None else PredictorParams()
+        if dmp is None:
+            dmp = DmpParams(features="paper" if self.params.mode == "paper" else "zu")
+        self.dmp_params = dmp
+        self.dt = dt
+        self.learn_async = learn_async
+        cap = int(math.ceil(self.params.max_period / dt)) + 2
+        self._buf = np.zeros((7, cap))  # t, theta, dtheta, tau_h, theta_h, theta_hat, authority
+        self.cycles_learned = 0
+        self.learn_seconds: list[float] = []
+        self.reset()
+
+    # -- setup -------------------------------------------------------------
+    def reset(self) -> None:
+        p = self.params
+        self.osc = Oscillator(self.dmp_params, p.nominal_period)
+        self.dmp = RhythmicDmp(self.dmp_params)
+        M = p.grid
+        self._phase_grid = np.arange(M) * (TWO_PI / M)
+        nominal = p.nominal_amplitude * np.sin(self._phase_grid)
+        if p.pretrain_passes:
+            self.dmp.fit_cycle(nominal, period=p.nominal_period, passes=p.pretrain_passes)
+        self._target = nominal  # what the DMP was last taught (phase grid)
+        self._set_pattern(nominal, nominal * 0.0 + p.nominal_amplitude * np.cos(self._phase_grid) * (TWO_PI / p.nominal_period), change=0.0, resid=(0.0, 0.0))
+        self._n = 0
+        self._t_event = None
+        self._authority = 1.0
+        self._e_hat = 0.0
+        self._e_hat_ok = False
+        self._pending = None
+        self._started = False
+        self.cycles_learned = 0
+        self.skipped_cycles = 0
+        self.gate_events = 0
+
+    def _set_pattern(self, pos, vel, *, change: float, resid: tuple[float, float]) -> None:
+        """The pilot pattern expected in the coming cycle, and the planned lead of the
+        prediction over it (target - pattern), on the phase grid: what the gate checks."""
+        p = self.params
+        wrap = lambda y: np.concatenate([y, y[:2]]).tolist()  # noqa: E731  index i + 1 always exists
+        self._pat_pos = wrap(pos)
+        self._pat_vel = wrap(vel)
+        self._pat_scale = p.grid / TWO_PI
+        vel_scale = TWO_PI / max(self.osc.period, 1e-3)
+        self._tol_pos = p.gate_pos_floor + p.gate_noise_k * resid[0] + p.gate_change_k * change
+        self._tol_vel = p.gate_vel_floor + p.gate_noise_k * resid[1] + p.gate_change_k * change * vel_scale
+
+    # -- per tick ------------------------------------------------------------
+    def step(self, state: PlantState, dt: float, gains: Gains) -> Prediction:
+        osc, dmp = self.osc, self.dmp
+        if self._pending is not None and self._pending.done():
+            self._apply(self._pending.result())
+            self._pending = None
+        event = state.gait_event
+        if event:
+            self._on_gait_event(state.t, gains)
+        if not self._started:  # first tick: start on the pilot's heel strike, on the learned cycle
+            self._started = True
+            osc.reset_phase(0.0)
+            dmp.reset(self._target[0])
+            phi = 0.0
+            th, dth = dmp.step(phi, osc.z, osc.ku, 1e-9, osc.tau)
+        else:
+            if event:  # heel strike: the pilot is at phase 0 now
+                osc.reset_phase(0.0)
+                phi = 0.0
+            else:
+                phi = osc.step(dt)
+            th, dth = dmp.step(phi, osc.z, osc.ku, dt, osc.tau)
+        authority = self._gate(state, phi, dt) if self.params.mode == "ilc" else 1.0
+        self._record(state, th, authority)
+        return Prediction(phi=phi, omega=osc.omega, theta_hat=th, dtheta_hat=dth, authority=authority)
+
+    def _gate(self, state: PlantState, phi: float, dt: float) -> float:
+        p = self.params
+        # the pilot now: theta + e, e from k_b e' + k_c e = tau_h (exact for tau_h held over dt)
+        if p.error_source == "angle":
+            pos, vel = state.theta_h, state.dtheta_h
+            ok = not (math.isnan(pos) or math.isnan(vel))
+        else:
+            tau_h = state.tau_h
+            ok = not math.isnan(tau_h)
+            if ok:
+                kc, kb = p.k_c_hat, p.k_b_hat
+                if not self._e_hat_ok:
+                    self._e_hat, self._e_hat_ok = tau_h / kc, True
+                decay = math.exp(-kc / kb * dt) if kb > 0 else 0.0
+                self._e_hat = self._e_hat * decay + (1.0 - decay) * tau_h / kc
+                de = (tau_h - kc * self._e_hat) / kb if kb > 0 else 0.0
+                pos, vel = state.theta + self._e_hat, state.dtheta + de
+        if not ok or not p.gate:
+            return self._authority if not p.gate else 0.0
+        x = phi * self._pat_scale
+        i = int(x)
+        fr = x - i
+        pp, pv = self._pat_pos, self._pat_vel
+        # has the pilot left the pattern it walked last cycle?
+        d_pos = abs(pos - (pp[i] + fr * (pp[i + 1] - pp[i])))
+        d_vel = abs(vel - (pv[i] + fr * (pv[i + 1] - pv[i])))
+        if d_pos > self._tol_pos or d_vel > self._tol_vel:
+            if self._authority > 0.0:
+                self.gate_events += 1
+            self._authority = 0.0
+        elif self._authority < 1.0:
+            rec = p.gate_recover
+            self._authority = 1.0 if rec <= 0 else min(1.0, self._authority + dt / rec)
+        return self._authority
+
+    def _record(self, state: PlantState, th: float, authority: float) -> None:
+        n = self._n
+        b = self._buf
+        if n >= b.shape[1]:
+            return  # an over-long cycle is not learned from (see _on_gait_event)
+        b[0, n] = state.t
+        b[1, n] = state.theta
+        b[2, n] = state.dtheta
+        b[3, n] = state.tau_h
+        b[4, n] = state.theta_h
+        b[5, n] = th
+        b[6, n] = authority
+        self._n = n + 1
+
+    # -- per gait cycle --------------------------------------------------------
+    def _on_gait_event(self, t: float, gains: Gains) -> None:
+        p = self.params
+        t_prev, self._t_event = self._t_event, t
+        n = self._n
+        self._n = 0
+        if t_prev is None:
+            return
+        period = t - t_prev
+        if not (p.min_period <= period <= p.max_period) or n < 8 or n >= self._buf.shape[1]:
+            return  # not a believable gait cycle: keep the old model
+        prev_period = self.osc.period
+        self.osc.set_period(period)
+        data = self._buf[:, :n].copy()
+        if (
+            p.mode == "ilc"
+            and float(np.mean(data[6])) < 0.5
+            and abs(period - prev_period) > p.switch_period_change * prev_period
+        ):
+            # A pattern switch inside this cycle (gated, and its period changed): the
+            # time-fraction phase of a cycle whose frequency changed midway distorts the
+            # pattern, so learn from the next, clean cycle instead (gated until then).
+            self.skipped_cycles += 1
+            return
+        job = _LearnJob(self, data, t_prev, period, gains.learn_gain, gains.lam)
+        if self.learn_async is None:
+            self._apply(job(), at_event=True)
+        else:
+            if self._pending is not None:  # the last one never came back: drop it
+                self._pending = None
+            self._pending = self.learn_async(job)
+
+    def _apply(self, result: "_LearnResult", at_event: bool = False) -> None:
+        # blend small (learning) changes in; after a gated cycle the predictor has no
+        # authority anyway, and a slow blend from a stale pattern would pull the pilot
+        changeover = 0 if result.gated else int(self.params.changeover * self.osc.period / self.dt)
+        self.dmp.set_weights(result.weights, changeover=changeover)
+        if result.gated:
+            # start the transformation system on the new cycle (no authority: no torque step)
+            phi = 0.0 if at_event else self.osc.phi
+            self.dmp.reset(float(np.interp(phi, self._phase_grid, result.target, period=TWO_PI)))
+        self._target = result.target
+        self._set_pattern(result.pattern_pos, result.pattern_vel, change=result.change, resid=result.resid)
+        self.cycles_learned += 1
+        self.learn_seconds.append(result.seconds)
+
+
+@dataclass
+class _LearnResult:
+    weights: np.ndarray
+    target: np.ndarray
+    pattern_pos: np.ndarray
+    pattern_vel: np.ndarray
+    change: float
+    resid: tuple[float, float]
+    seconds: float
+    gated: bool
+
+
+class _LearnJob:
+    """One gait cycle's learning, on copies only (safe to run in another thread)."""
+
+    def __init__(self, pred: DmpPredictor, data: np.ndarray, t0: float, period: float, L: float, lam: float) -> None:
+        self.p = pred.params
+        self.dmp = RhythmicDmp.__new__(RhythmicDmp)
+        self.dmp.__dict__.update(pred.dmp.__dict__)
+        self.dmp.w = pred.dmp.w.copy()
+        self.data, self.t0, self.period, self.L, self.lam = data, t0, period, L, lam
+        self.grid = pred._phase_grid
+        self.prev_pattern = np.asarray(pred._pat_pos[:-2])
+        self.prev_target = pred._target
+
+    def __call__(self) -> _LearnResult:
+        import time
+
+        t_start = time.perf_counter()
+        p = self.p
+        t, theta, dtheta, tau_h, theta_h, th_hat, auth = self.data
+        M = p.grid
+        omega = TWO_PI / self.period
+        # the pilot's phase within the cycle is its time fraction (plantar events bound the cycle)
+        ph = (t - self.t0) * omega
+        on_grid = lambda y: np.interp(self.grid, ph, y, period=TWO_PI)  # noqa: E731
+        theta_g = on_grid(theta)
+        harm = np.arange(M // 2 + 1)
+        if p.error_source == "angle" or np.any(np.isnan(tau_h)):
+            e_g = on_grid(theta_h) - theta_g
+        else:
+            # k_b e' + k_c e = tau_h, harmonic by harmonic (eq. 13 inverted; exact for a periodic cycle)
+            spec = np.fft.rfft(on_grid(tau_h)) / (p.k_c_hat + 1j * harm * omega * p.k_b_hat)
+            e_g = np.fft.irfft(spec, M)
+        pattern = theta_g + e_g  # the pilot's own cycle, as seen from the exoskeleton
+        if p.mode == "paper":
+            target = theta_g  # eq. 5 with theta_d = the exoskeleton's recorded angle
+        else:
+            eff = theta_g + on_grid(auth) * (on_grid(th_hat) - theta_g)
+            target = eff + self.L * e_g
+        resid = self.dmp.fit_cycle(
+            target,
+            period=self.period,
+            lam=self.lam,
+            passes=p.learn_passes,
+            n_harmonics=p.n_harmonics if p.mode == "ilc" else None,
+        )
+        _ = resid
+        pspec = np.fft.rfft(pattern)
+        pspec[p.n_harmonics + 1 :] = 0.0
+        pat = np.fft.irfft(pspec, M)
+        pat_vel = np.fft.irfft(pspec * 1j * harm * omega, M)
+        res_pos = float(np.sqrt(np.mean((pattern - pat) ** 2)))
+        dpat = np.gradient(pattern, self.grid) * omega
+        res_vel = float(np.sqrt(np.mean((dpat - pat_vel) ** 2)))
+        change = float(np.max(np.abs(pat - self.prev_pattern)))
+        gated = bool(np.mean(auth) < 0.5)
+        return _LearnResult(self.dmp.w, target, pat, pat_vel, change, (res_pos, res_vel), time.perf_counter() - t_start, gated)
+
+
+def _spectral_derivative(y: np.ndarray, omega: float) -> np.ndarray:
+    """d/dt of one period of y sampled uniformly in phase, for a cycle at angular frequency omega."""
+    spec = np.fft.rfft(y)
+    return np.fft.irfft(spec * 1j * np.arange(spec.size) * omega, y.size)
+
+
+def make_predictor(mode: str = "ilc", *, dt: float = 1e-3, **overrides) -> DmpPredictor:
+    """A predictor by mode name (``ilc`` or ``paper``) with optional PredictorParams overrides."""
+    return DmpPredictor(PredictorParams(mode=mode, **overrides), dt=dt)
