@@ -69,6 +69,8 @@ class PredictorParams(Validated):
     gate_vel_floor: float = param(4e-3, lo=0.0, hi=10.0, unit="rad/s", doc="gate: smallest velocity tolerance")
     gate_noise_k: float = param(6.0, lo=0.0, hi=100.0, doc="gate: tolerance = this many RMS residuals of the pilot about its own pattern")
     gate_change_k: float = param(0.0, lo=0.0, hi=10.0, doc="gate: plus this fraction of the largest cycle-to-cycle pattern change")
+    gate_pred_k: float = param(4.0, lo=1.0, hi=100.0, doc="gate: prediction-vs-pilot tolerance as a multiple of the pilot-vs-pattern one")
+    gate_pred_vel: float = param(0.15, lo=0.0, hi=10.0, unit="rad/s", doc="gate: extra velocity tolerance of the prediction (DMP fit error)")
     gate_recover: float = param(0.05, lo=0.0, hi=2.0, unit="s", doc="gate: time to recover full authority")
     switch_period_change: float = param(0.03, lo=0.0, hi=1.0, doc="ilc: a gated cycle whose period changed by more than this fraction is a pattern switch (not learned from)")
     changeover: float = param(0.25, lo=0.0, hi=1.0, doc="blend newly learned weights in over this fraction of a gait cycle")
@@ -130,6 +132,7 @@ class DmpPredictor:
         self.cycles_learned = 0
         self.skipped_cycles = 0
         self.gate_events = 0
+        self._hold = False
 
     def _set_pattern(self, pos, vel, *, change: float, resid: tuple[float, float]) -> None:
         """The pilot pattern expected in the coming cycle, and the planned lead of the
@@ -140,8 +143,14 @@ class DmpPredictor:
         self._pat_vel = wrap(vel)
         self._pat_scale = p.grid / TWO_PI
         vel_scale = TWO_PI / max(self.osc.period, 1e-3)
+        lead = self._target - pos
+        self._pat_lead = wrap(lead)
+        self._pat_dlead = wrap(_spectral_derivative(lead, vel_scale))
         self._tol_pos = p.gate_pos_floor + p.gate_noise_k * resid[0] + p.gate_change_k * change
         self._tol_vel = p.gate_vel_floor + p.gate_noise_k * resid[1] + p.gate_change_k * change * vel_scale
+        # the DMP reproduces its target only to its fit error: the prediction check is looser
+        self._tol_pred = p.gate_pred_k * self._tol_pos
+        self._tol_dpred = p.gate_pred_vel + p.gate_pred_k * self._tol_vel
 
     # -- per tick ------------------------------------------------------------
     def step(self, state: PlantState, dt: float, gains: Gains) -> Prediction:
@@ -188,14 +197,20 @@ class DmpPredictor:
                 pos, vel = state.theta + self._e_hat, state.dtheta + de
         if not ok or not p.gate:
             return self._authority if not p.gate else 0.0
+        if self._hold:
+            return 0.0
         x = phi * self._pat_scale
         i = int(x)
         fr = x - i
         pp, pv = self._pat_pos, self._pat_vel
-        # has the pilot left the pattern it walked last cycle?
+        pl, pdl = self._pat_lead, self._pat_dlead
+        # has the pilot left the pattern it walked last cycle ...
         d_pos = abs(pos - (pp[i] + fr * (pp[i + 1] - pp[i])))
         d_vel = abs(vel - (pv[i] + fr * (pv[i + 1] - pv[i])))
-        if d_pos > self._tol_pos or d_vel > self._tol_vel:
+        # ... or is the prediction not leading the pilot by what was planned?
+        d_pred = abs(self.dmp.theta_hat - pos - (pl[i] + fr * (pl[i + 1] - pl[i])))
+        d_dpred = abs(self.dmp.dtheta_hat - vel - (pdl[i] + fr * (pdl[i + 1] - pdl[i])))
+        if d_pos > self._tol_pos or d_vel > self._tol_vel or d_pred > self._tol_pred or d_dpred > self._tol_dpred:
             if self._authority > 0.0:
                 self.gate_events += 1
             self._authority = 0.0
@@ -241,6 +256,8 @@ class DmpPredictor:
             # time-fraction phase of a cycle whose frequency changed midway distorts the
             # pattern, so learn from the next, clean cycle instead (gated until then).
             self.skipped_cycles += 1
+            self._hold = True  # the model is known stale: SAC until the next cycle is learned
+            self._authority = 0.0
             return
         job = _LearnJob(self, data, t_prev, period, gains.learn_gain, gains.lam)
         if self.learn_async is None:
@@ -263,6 +280,7 @@ class DmpPredictor:
         self._set_pattern(result.pattern_pos, result.pattern_vel, change=result.change, resid=result.resid)
         self.cycles_learned += 1
         self.learn_seconds.append(result.seconds)
+        self._hold = False
 
 
 @dataclass

@@ -1,0 +1,114 @@
+"""``mipexo simulate``: one offline trial -> CSV (one row per tick) + JSON sidecar (+ .rrd)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from backend.control import ACCEL_MODES, CONTROLLER_MODES, PREDICTOR_MODES
+from backend.params import ParameterError
+from backend.types import SAMPLE_FIELDS
+
+CSV_COLUMNS = SAMPLE_FIELDS  # t,theta_h,dtheta_h,theta,dtheta,theta_hat,dtheta_hat,tau_h,tau_hat_h,tau_c,tau_cmd,...
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--leg", choices=("1dof", "two-link"), default="1dof", help="which leg (default: 1dof)")
+    p.add_argument("--controller", choices=CONTROLLER_MODES, default="mip")
+    p.add_argument("--pilot", default="sine", help="sine | multi (1dof), gait (two-link)")
+    p.add_argument("--model-error", type=float, default=0.0, metavar="E", help="J_hat = (1-E) J, B_hat = (1-E) B; E in [0, 1)")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
+    p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
+    p.add_argument("--accel", choices=ACCEL_MODES, default="measured", help="acceleration source of eq. 7 (default measured)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="V", help="two-link: walking speed in m/s")
+    p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
+    p.add_argument("--csv", required=True, metavar="PATH", help="per-tick CSV; PATH.json gets every parameter")
+    p.add_argument("--rrd", metavar="PATH", help="also write a Rerun recording")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.leg == "two-link":
+        from console.two_link_cmd import simulate_two_link
+
+        return simulate_two_link(args)
+    from sim.scenarios import build_engine, metrics, run_trial
+
+    if not (0.0 < args.duration <= 3600.0):
+        print(f"error: --duration = {args.duration} is not allowed: must be in (0, 3600] s", file=sys.stderr)
+        return 2
+    if not (200.0 <= args.rate <= 2000.0):
+        print(f"error: --rate = {args.rate} is not allowed: must be in [200, 2000] Hz", file=sys.stderr)
+        return 2
+    try:
+        engine = build_engine(
+            controller=args.controller,
+            predictor=args.predictor,
+            accel=args.accel,
+            pilot=args.pilot,
+            model_error=args.model_error,
+            dt=1.0 / args.rate,
+        )
+    except ParameterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    log = run_trial(engine, args.duration, progress=_progress(args.duration, engine.dt))
+    wall = time.perf_counter() - t0
+    print(file=sys.stderr)
+    csv = Path(args.csv)
+    csv.parent.mkdir(parents=True, exist_ok=True)
+    cols = log.columns()
+    np.savetxt(csv, np.column_stack([cols[c] for c in CSV_COLUMNS]), delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.9g")
+    m = metrics(log)
+    sidecar = {
+        "command": "simulate",
+        "controller": args.controller,
+        "predictor": engine.predictor.params.to_dict(),
+        "dmp": engine.predictor.dmp_params.to_dict(),
+        "accel": engine.controller.accel_params.to_dict(),
+        "model": engine.controller.model.to_dict(),
+        "model_error": args.model_error,
+        "gains": engine.store.current.to_dict(),
+        "safety": engine.safety.limits.to_dict(),
+        "plant": engine.plant.describe(),
+        "duration": args.duration,
+        "rate": args.rate,
+        "ticks": log.n,
+        "fault": engine.safety.fault,
+        "wall_seconds": wall,
+        "units": {"angle": "rad", "velocity": "rad/s", "torque": "N·m", "time": "s"},
+        "columns": list(CSV_COLUMNS),
+        "metrics": {k: v for k, v in m.items() if k != "cycles"},
+        "cycles": m["cycles"],
+    }
+    Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2))
+    if args.rrd:
+        from console.offline_rrd import write_rrd
+
+        write_rrd(args.rrd, cols, sidecar)
+    print(
+        f"{args.controller} on {args.pilot}: rmse {m['rmse']:.3e} rad, steady {m['rmse_steady']:.3e} rad, "
+        f"RMS tau_h {m['tau_h_rms']:.3e} N·m; {log.n} ticks in {wall:.2f} s -> {csv}"
+        + (f", {args.rrd}" if args.rrd else "")
+    )
+    if engine.safety.fault:
+        print(f"warning: the trial ended in fault {engine.safety.fault}: {engine.safety.fault_detail}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _progress(duration: float, dt: float):
+    n = max(1, int(round(duration / dt)))
+
+    def show(i: int) -> None:
+        if sys.stderr.isatty():
+            frac = i / n
+            bar = "#" * int(30 * frac)
+            print(f"\r[{bar:<30}] {100 * frac:5.1f} %", end="", file=sys.stderr)
+
+    return show
