@@ -1,0 +1,411 @@
+"""Telemetry out of the engine process and commands into it.
+
+* :class:`SampleRing` -- a single-writer, many-reader ring of fixed-size
+  records in ``multiprocessing.shared_memory``.  The writer (the control
+  thread) stores a record and then bumps a 64-bit write counter; it never waits
+  and never knows whether anyone reads.  A reader keeps its own position,
+  copies what is new, re-reads the counter and throws away (and *counts*) any
+  record the writer may have overwritten meanwhile.  A slow reader loses data
+  it reports; the engine never loses a deadline.
+* :class:`StatusBlock` -- a few named float64 values (loop rate, period
+  error, fault, trial, ...) published under a seqlock at ~10 Hz.
+* :class:`CommandClient` / :class:`CommandServer` -- request/reply messages
+  (plain dicts) over a ``multiprocessing`` pipe pair, plus fire-and-forget
+  heartbeats.  The server runs in a small thread of the engine process and
+  hands work to the control thread; the control thread itself never blocks on
+  the pipe.
+
+No UI, simulator or network imports here.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from multiprocessing import shared_memory
+from multiprocessing.connection import Connection
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from .types import SAMPLE_FIELDS
+
+__all__ = [
+    "SAMPLE_DTYPE",
+    "STATUS_FIELDS",
+    "SampleRing",
+    "RingReader",
+    "StatusBlock",
+    "CommandClient",
+    "CommandServer",
+    "CommandError",
+    "attach_shm",
+]
+
+SAMPLE_DTYPE = np.dtype(
+    [("tick", "<i8"), ("mono", "<f8")]
+    + [(f, "<f8") for f in SAMPLE_FIELDS]
+    + [("gain_seq", "<i8"), ("mode", "<i4"), ("trial", "<i4"), ("period_err", "<f8")]
+)
+"""One record per engine tick.
+
+``tick``: tick index within the trial (0, 1, ...); ``mono``: ``time.monotonic()``
+when the record was written (CLOCK_MONOTONIC, comparable across processes);
+then :data:`backend.types.SAMPLE_FIELDS`; ``gain_seq``: sequence number of the
+newest gain command the engine had applied; ``mode``: 1 MIP, 2 SAC (0 unknown);
+``trial``: trial number; ``period_err``: lateness of this tick's wake-up (s).
+"""
+
+MODE_CODES = {"mip": 1, "sac": 2}
+
+_MAGIC = 0x6D69706578_6F01  # "mipexo", version 1
+_HDR = 8  # int64 header words: magic, capacity, write count, record size, 4 spare
+
+
+def attach_shm(name: str, *, untrack: bool = True) -> shared_memory.SharedMemory:
+    """Attach to an existing segment, by default without handing it to this process's resource tracker.
+
+    Python < 3.13 registers even attached segments with the tracker, which then
+    unlinks them when *this* process exits; the creator owns the segment.  A
+    child started by ``multiprocessing`` shares its parent's tracker and must
+    pass ``untrack=False`` (unregistering there would drop the parent's entry).
+    """
+    shm = shared_memory.SharedMemory(name=name, create=False)
+    if not untrack:
+        return shm
+    try:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+    except Exception:
+        pass
+    return shm
+
+
+class SampleRing:
+    """The writer's side of the ring (or, with ``create=False``, an attached view).
+
+    Args:
+        capacity: records kept (rounded up to a power of two); 65536 is ~65 s at 1 kHz.
+        name: shared-memory name to attach to (``create=False``) or to create.
+        create: create a new segment (the owner unlinks it in :meth:`close`).
+        untrack: when attaching, keep the segment out of this process's resource
+            tracker (see :func:`attach_shm`).
+    """
+
+    def __init__(self, capacity: int = 1 << 16, *, name: str | None = None, create: bool = True, untrack: bool = True) -> None:
+        if create:
+            cap = 1 << max(4, int(capacity - 1).bit_length())
+            size = _HDR * 8 + cap * SAMPLE_DTYPE.itemsize
+            self.shm = shared_memory.SharedMemory(name=name, create=True, size=size)
+        else:
+            if name is None:
+                raise ValueError("name is required to attach to a ring")
+            self.shm = attach_shm(name, untrack=untrack)
+        self.owner = create
+        buf = self.shm.buf
+        self.hdr = np.ndarray((_HDR,), dtype=np.int64, buffer=buf)
+        if create:
+            self.hdr[:] = 0
+            self.hdr[0] = _MAGIC
+            self.hdr[1] = cap
+            self.hdr[3] = SAMPLE_DTYPE.itemsize
+        elif self.hdr[0] != _MAGIC or self.hdr[3] != SAMPLE_DTYPE.itemsize:
+            raise ValueError(f"shared memory {name!r} is not a mipexo sample ring of this version")
+        self.capacity = int(self.hdr[1])
+        self.mask = self.capacity - 1
+        self.records = np.ndarray((self.capacity,), dtype=SAMPLE_DTYPE, buffer=buf, offset=_HDR * 8)
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    @property
+    def written(self) -> int:
+        """Records published so far (the write counter)."""
+        return int(self.hdr[2])
+
+    def publish(self, record: tuple) -> None:
+        """Store one record (a tuple in :data:`SAMPLE_DTYPE` field order) and publish it.  Never blocks."""
+        i = int(self.hdr[2])
+        self.records[i & self.mask] = record
+        self.hdr[2] = i + 1  # publish after the store (x86-TSO / aligned 64-bit store)
+
+    def reader(self, *, from_start: bool = False) -> "RingReader":
+        return RingReader(self, from_start=from_start)
+
+    def close(self) -> None:
+        """Drop the mapping; the owner also unlinks the segment."""
+        self.records = None  # type: ignore[assignment]
+        self.hdr = None  # type: ignore[assignment]
+        try:
+            self.shm.close()
+        except BufferError:
+            pass
+        if self.owner:
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+class RingReader:
+    """One consumer's position in a :class:`SampleRing`.
+
+    Attributes:
+        lost: records this reader could not keep (overwritten before it read them).
+        read: records returned so far.
+    """
+
+    def __init__(self, ring: SampleRing, *, from_start: bool = False) -> None:
+        self.ring = ring
+        self.pos = max(0, ring.written - ring.capacity + 1) if from_start else ring.written
+        self.lost = 0
+        self.read = 0
+
+    def poll(self, max_records: int | None = None) -> np.ndarray:
+        """A copy of the records published since the last poll (oldest first)."""
+        ring = self.ring
+        cap = ring.capacity
+        w = int(ring.hdr[2])
+        r = self.pos
+        if w - r > cap - 1:  # fell behind by more than the ring holds
+            self.lost += w - (cap - 1) - r
+            r = w - (cap - 1)
+        if max_records is not None and w - r > max_records:
+            w = r + max_records
+        n = w - r
+        if n <= 0:
+            return ring.records[:0].copy()
+        start = r & ring.mask
+        end = start + n
+        if end <= cap:
+            out = ring.records[start:end].copy()
+        else:
+            out = np.concatenate((ring.records[start:], ring.records[: end - cap]))
+        # the writer may have lapped us while we copied: records older than
+        # (newest write) - capacity + 1 may be torn; drop and count them
+        w2 = int(ring.hdr[2])
+        bad = (w2 - cap + 1) - r
+        if bad > 0:
+            bad = min(bad, n)
+            self.lost += bad
+            out = out[bad:]
+        self.pos = w
+        self.read += len(out)
+        return out
+
+    def skip_to_newest(self) -> None:
+        """Forget the backlog (not counted as lost: the caller chose to skip it)."""
+        self.pos = self.ring.written
+
+
+STATUS_FIELDS: tuple[str, ...] = (
+    "seq_unused",
+    "pid",
+    "mono",
+    "alive",
+    "rate_set",
+    "rate_achieved",
+    "p50_s",
+    "p99_s",
+    "p999_s",
+    "max_s",
+    "overruns",
+    "skipped",
+    "loop_ticks",
+    "rt_fifo",
+    "trial_active",
+    "trial",
+    "trial_ticks",
+    "trial_t",
+    "fault_code",
+    "mode",
+    "gain_seq",
+    "k_s",
+    "k_d",
+    "alpha",
+    "lam",
+    "learn_gain",
+    "heartbeat_age_s",
+    "saturated_ticks",
+    "exceptions",
+    "console_alive",
+)
+"""Named values of the engine status (all float64)."""
+
+
+class StatusBlock:
+    """A seqlock-protected array of named float64 values in shared memory (one writer)."""
+
+    def __init__(
+        self, *, name: str | None = None, create: bool = True, untrack: bool = True, fields: tuple[str, ...] = STATUS_FIELDS
+    ) -> None:
+        self.fields = fields
+        self.index = {f: i for i, f in enumerate(fields)}
+        size = 8 * (1 + len(fields))
+        if create:
+            self.shm = shared_memory.SharedMemory(name=name, create=True, size=size)
+        else:
+            if name is None:
+                raise ValueError("name is required to attach to a status block")
+            self.shm = attach_shm(name, untrack=untrack)
+        self.owner = create
+        self._seq = np.ndarray((1,), dtype=np.int64, buffer=self.shm.buf)
+        self.values = np.ndarray((len(fields),), dtype=np.float64, buffer=self.shm.buf, offset=8)
+        if create:
+            self._seq[0] = 0
+            self.values[:] = 0.0
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    def write(self, values: dict[str, float]) -> None:
+        """Publish ``values`` (a subset of the fields)."""
+        self._seq[0] += 1  # odd: writing
+        idx, arr = self.index, self.values
+        for k, v in values.items():
+            arr[idx[k]] = v
+        self._seq[0] += 1
+
+    def read(self, retries: int = 1000) -> dict[str, float]:
+        """A consistent snapshot (retries while the writer is mid-update)."""
+        for _ in range(retries):
+            s1 = int(self._seq[0])
+            if s1 & 1:
+                time.sleep(0)
+                continue
+            snap = self.values.copy()
+            if int(self._seq[0]) == s1:
+                return dict(zip(self.fields, snap.tolist()))
+        return dict(zip(self.fields, self.values.tolist()))
+
+    def close(self) -> None:
+        self._seq = None  # type: ignore[assignment]
+        self.values = None  # type: ignore[assignment]
+        try:
+            self.shm.close()
+        except BufferError:
+            pass
+        if self.owner:
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+class CommandError(RuntimeError):
+    """The engine refused a command (the reply's ``error``), or did not answer."""
+
+
+class CommandClient:
+    """Console side of the command channel.  Thread-safe.
+
+    Args:
+        tx: connection the engine receives on.
+        rx: connection the engine replies on.
+    """
+
+    def __init__(self, tx: Connection, rx: Connection) -> None:
+        self._tx, self._rx = tx, rx
+        self._send_lock = threading.Lock()
+        self._call_lock = threading.Lock()
+        self._ids = itertools.count(1)
+        self.closed = False
+
+    def send(self, kind: str, **payload: Any) -> None:
+        """Fire and forget (heartbeats).  Raises CommandError if the engine is gone."""
+        msg = {"id": 0, "kind": kind, **payload}
+        try:
+            with self._send_lock:
+                self._tx.send(msg)
+        except (OSError, EOFError, ValueError) as exc:
+            raise CommandError(f"engine channel closed ({exc})") from exc
+
+    def call(self, kind: str, *, timeout: float = 5.0, **payload: Any) -> dict:
+        """Send a request and wait for its reply; raise CommandError on refusal or timeout."""
+        with self._call_lock:
+            mid = next(self._ids)
+            try:
+                with self._send_lock:
+                    self._tx.send({"id": mid, "kind": kind, **payload})
+                deadline = time.monotonic() + timeout
+                while True:
+                    left = deadline - time.monotonic()
+                    if left <= 0 or not self._rx.poll(left):
+                        raise CommandError(f"engine did not answer {kind!r} within {timeout:g} s")
+                    reply = self._rx.recv()
+                    if reply.get("id") == mid:
+                        break  # older replies (timed-out calls) are dropped
+            except (OSError, EOFError, ValueError) as exc:
+                raise CommandError(f"engine channel closed ({exc})") from exc
+        if not reply.get("ok", False):
+            raise CommandError(reply.get("error") or f"{kind} refused")
+        return reply
+
+    def close(self) -> None:
+        self.closed = True
+        for c in (self._tx, self._rx):
+            try:
+                c.close()
+            except OSError:
+                pass
+
+
+class CommandServer:
+    """Engine side of the command channel: a daemon thread that answers requests.
+
+    Args:
+        rx: connection commands arrive on.
+        tx: connection replies go out on.
+        handler: ``msg -> dict`` (extra reply fields); raise any exception to refuse.
+        on_heartbeat: called for each heartbeat message.
+        on_closed: called once when the console side is gone (EOF).
+    """
+
+    def __init__(
+        self,
+        rx: Connection,
+        tx: Connection,
+        handler: Callable[[dict], dict | None],
+        *,
+        on_heartbeat: Callable[[], None],
+        on_closed: Callable[[str], None],
+    ) -> None:
+        self._rx, self._tx = rx, tx
+        self._handler = handler
+        self._on_heartbeat = on_heartbeat
+        self._on_closed = on_closed
+        self.thread = threading.Thread(target=self._serve, name="engine-commands", daemon=True)
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                msg = self._rx.recv()
+            except (EOFError, OSError):
+                self._on_closed("console pipe closed")
+                return
+            kind = msg.get("kind")
+            if kind == "heartbeat":
+                self._on_heartbeat()
+                continue
+            try:
+                extra = self._handler(msg) or {}
+                reply = {"id": msg.get("id"), "ok": True, **extra}
+            except Exception as exc:  # refuse, with the reason
+                reply = {"id": msg.get("id"), "ok": False, "error": str(exc) or type(exc).__name__}
+            try:
+                self._tx.send(reply)
+            except (OSError, ValueError, BrokenPipeError):
+                self._on_closed("console pipe closed")
+                return
+
+
+def records_to_columns(records: np.ndarray, names: Iterable[str]) -> dict[str, np.ndarray]:
+    """Column views of a record array (helper for recorders and tests)."""
+    return {n: records[n] for n in names}
