@@ -1,0 +1,496 @@
+"""CanPlant: the Plant interface over python-can and the mipexo DBC.
+
+Threads: ``read``/``write``/``start``/``stop`` belong to the control thread.
+One reader thread (``can-rx``) owns ``bus.recv``; it checks every frame
+(CRC, length, range, SNA, alive counter, age), counts what it rejects, keeps
+the newest valid value of each message and wakes ``read``.  It survives every
+exception from the bus (python-can's Notifier does not: python-can #1667) and
+reports it to the next ``read`` as a fault.  A second thread writes the CAN
+log when one is open.  Nothing here sleeps on the control thread except the
+bounded wait of ``read`` for a fresh JointState (``CanConfig.rx_wait``).
+
+Safe state: every problem raises :class:`~backend.plant.PlantFault` from
+``read`` (or ``write``) with a reason that starts with a stable name
+(``can_watchdog``, ``can_integrity``, ``can_bus_error``, ...); the engine
+answers with ZERO_COMMAND, which goes out as a TorqueCommand with
+``Enable = 0``, and latches the fault until an explicit reset.  This class
+reports the present condition; the latch is the engine's.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from ..params import ParameterError, Validated, param
+from ..plant import PlantFault
+from ..types import Command, PlantState
+from ._codec import FOREIGN_KINDS, REJECT_KINDS, AliveCheck, Codec, CodecError, load_dbc
+from ._log import CanLog
+
+__all__ = ["CanConfig", "CanPlant", "HOST_STATE", "FAULT_PREFIXES"]
+
+# HostHeartbeat / RigHeartbeat State values (VAL_ tables of the DBC)
+HOST_STATE = {"boot": 0, "ready": 1, "running": 2, "fault": 3, "stopped": 4}
+
+# The stable first word of every PlantFault reason raised here (see backend.safety.FAULT_CODES).
+FAULT_PREFIXES = (
+    "can_watchdog",
+    "can_integrity",
+    "can_bus_error",
+    "can_heartbeat_lost",
+    "can_rig_fault",
+    "can_estop",
+    "can_send_error",
+    "can_torque_range",
+    "can_no_rig",
+)
+
+
+@dataclass(frozen=True)
+class CanConfig(Validated):
+    """Timing and fault policy of a CanPlant.  Periods are control periods (ticks)."""
+
+    watchdog_periods: int = param(5, lo=1, hi=100, doc="no valid JointState for this many periods -> fault can_watchdog")
+    pilot_watchdog_periods: int = param(5, lo=0, hi=100, doc="the same for PilotState (0: no pilot sensors required; theta_h NaN without them)")
+    heartbeat_timeout_periods: int = param(50, lo=0, hi=1_000_000, doc="no valid RigHeartbeat for this many periods -> fault (0: off)")
+    heartbeat_every: int = param(10, lo=1, hi=10_000, doc="send a HostHeartbeat every this many ticks")
+    max_counter_delta: int = param(2, lo=1, hi=14, doc="largest accepted AliveCounter step (larger: counter_jump)")
+    max_age: int = param(3, lo=0, hi=14, doc="a JointState answering a TorqueCommand older than this many periods is stale")
+    reject_limit: int = param(10, lo=0, hi=1_000_000, doc="this many rejected frames within watchdog_periods -> fault can_integrity (0: off)")
+    rx_wait: float = param(2e-4, lo=0.0, hi=1.0, unit="s", doc="read() waits up to this long for a JointState newer than the last; lockstep runs against an emulator want ~0.05")
+    start_timeout: float = param(1.0, lo=0.0, hi=60.0, unit="s", doc="start() waits this long for the rig's first JointState")
+    rtt_samples: int = param(200_000, lo=0, hi=10_000_000, doc="round-trip times kept for rtt_stats()")
+
+
+@dataclass(frozen=True, slots=True)
+class _Joint:
+    seq: int
+    angle: float
+    velocity: float
+    tau_h: float
+    status: int
+
+
+class CanPlant:
+    """A rig on a CAN bus behind the :class:`~backend.plant.Plant` interface.
+
+    Args:
+        interface: python-can interface (``socketcan`` on a rig, ``virtual`` in
+            tests, ``remote`` for the loopback emulator).
+        channel: bus channel (``can0``; a virtual channel name;
+            ``ws://127.0.0.1:54701/``).
+        bitrate: bit rate (b/s), passed to the interface.
+        dt: control period (s).
+        config: timing and fault policy; ``**options`` override its fields
+            by name (``create_plant("can", watchdog_periods=3)``).
+        dbc_path: the DBC (default ``assets/can/mipexo.dbc``).
+        bus: an open bus to use instead of opening one (not shut down by
+            :meth:`stop`).
+        log_path: write every frame sent and received to this python-can log
+            (``.blf`` or ``.log``) from :meth:`start` to :meth:`stop`.
+        bus_kwargs: more keyword arguments for ``can.Bus``.
+    """
+
+    def __init__(
+        self,
+        *,
+        interface: str = "virtual",
+        channel: str = "mipexo",
+        bitrate: int = 1_000_000,
+        dt: float = 1e-3,
+        config: CanConfig | None = None,
+        dbc_path: str | Path | None = None,
+        bus: can.BusABC | None = None,
+        log_path: str | Path | None = None,
+        bus_kwargs: dict[str, Any] | None = None,
+        **options: Any,
+    ) -> None:
+        if bus is None and interface not in can.VALID_INTERFACES:
+            raise ParameterError("CanPlant.interface", interface, "one of " + ", ".join(sorted(can.VALID_INTERFACES)))
+        if not (isinstance(dt, (int, float)) and 1e-4 <= dt <= 0.02):
+            raise ParameterError("CanPlant.dt", dt, "in [0.0001, 0.02] s")
+        if not (isinstance(bitrate, int) and 10_000 <= bitrate <= 8_000_000):
+            raise ParameterError("CanPlant.bitrate", bitrate, "an integer in [10000, 8000000] b/s")
+        base = config if config is not None else CanConfig()
+        self.config: CanConfig = base.replace(**options) if options else base
+        self.interface = interface
+        self.channel = channel
+        self.bitrate = bitrate
+        self.dt = float(dt)
+        self.codec = Codec(load_dbc(dbc_path), node="HOST")
+        self._spec = self.codec.by_name
+        self._id_js = self._spec["JointState"].frame_id
+        self._id_ps = self._spec["PilotState"].frame_id
+        self._id_gait = self._spec["GaitEvent"].frame_id
+        self._id_hb = self._spec["RigHeartbeat"].frame_id
+        self._id_estop = self._spec["EStop"].frame_id
+        self._id_cmd = self._spec["TorqueCommand"].frame_id
+        self._id_host_hb = self._spec["HostHeartbeat"].frame_id
+        self._external_bus = bus
+        self._bus: can.BusABC | None = None
+        self._bus_kwargs = dict(bus_kwargs or {})
+        self._log_path = Path(log_path) if log_path is not None else None
+        self._log: CanLog | None = None
+        self._cond = threading.Condition()
+        self._reader: threading.Thread | None = None
+        self._running = False
+        self.last_fault = ""
+        """Reason of the last PlantFault raised (diagnostics; the latch is the engine's)."""
+        self._reset_state()
+
+    # -- state -----------------------------------------------------------------
+    def _reset_state(self) -> None:
+        c = self.config
+        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error") + REJECT_KINDS + FOREIGN_KINDS, 0)
+        """Per-kind frame counts (reader thread writes, anyone reads): rx_frames = valid + rejects + unknown_id."""
+        self._alive = AliveCheck(c.max_counter_delta)
+        self._rejects = 0  # rejected frames on our IDs + error frames (reader)
+        self._last_reject = ""
+        self._js: _Joint | None = None
+        self._pilot: tuple[int, float, float] | None = None  # (seq, angle, velocity)
+        self._gait: tuple[int, int, bool] | None = None  # (stride count L, heel strike bit, stance L)
+        self._rig_hb: tuple[int, int, int] | None = None  # (seq, state, fault code)
+        self._rig_estop: tuple[bool, int] = (False, 0)
+        self._bus_error: str | None = None
+        self._seq = 0
+        # control-thread state
+        self._consumed_js = 0
+        self._consumed_ps = 0
+        self._consumed_hb = 0
+        self._missed = 0
+        self._missed_pilot = 0
+        self._hb_age = 0
+        self.max_missed = 0
+        self._rej_seen = 0
+        self._rej_window: deque[int] = deque(maxlen=c.watchdog_periods)
+        self._prev_stride: int | None = None
+        self._tx_alive = 0
+        self._tx_hb_alive = 0
+        self._tx_estop_alive = 0
+        self._tx_count = 0
+        self._ticks = 0
+        self._sent_at = [0.0] * 16
+        self._rtt = np.zeros(self.config.rtt_samples)
+        self._rtt_n = 0
+        self._last_state: PlantState | None = None
+
+    # -- Plant interface -------------------------------------------------------
+    def start(self) -> None:
+        """Open the bus, start the reader, announce the host (HostHeartbeat Boot), wait for the rig.
+
+        Raises:
+            PlantFault: ``can_bus_error`` if the bus cannot be opened,
+                ``can_no_rig`` if no valid JointState arrives within start_timeout.
+        """
+        self.stop()
+        self._reset_state()
+        if self._external_bus is not None:
+            self._bus = self._external_bus
+        else:
+            try:
+                self._bus = can.Bus(interface=self.interface, channel=self.channel, bitrate=self.bitrate, **self._bus_kwargs)
+            except Exception as exc:
+                raise self._fault(f"can_bus_error: cannot open {self.interface}:{self.channel}: {type(exc).__name__}: {exc}") from exc
+        if self._log_path is not None:
+            self.start_log(self._log_path)
+        self._running = True
+        self._reader = threading.Thread(target=self._read_loop, name="can-rx", daemon=True)
+        self._reader.start()
+        self._send_heartbeat("boot")
+        deadline = time.perf_counter() + self.config.start_timeout
+        with self._cond:
+            while self._js is None:
+                left = deadline - time.perf_counter()
+                if left <= 0:
+                    break
+                self._cond.wait(left)
+        if self._js is None:
+            raise self._fault(f"can_no_rig: no valid JointState within {self.config.start_timeout:g} s on {self.interface}:{self.channel}")
+
+    def read(self, t: float, dt: float) -> PlantState:
+        """The newest valid rig state; raises PlantFault on any stale, corrupt or faulted condition."""
+        c = self.config
+        self._ticks += 1
+        if self._consumed_js == (self._js.seq if self._js is not None else 0) and c.rx_wait > 0 and self._missed < c.watchdog_periods:
+            deadline = time.perf_counter() + c.rx_wait
+            with self._cond:
+                while self._js is None or self._js.seq == self._consumed_js:
+                    left = deadline - time.perf_counter()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
+        js, pilot, gait, hb = self._js, self._pilot, self._gait, self._rig_hb
+        # faults the reader saw, most specific first
+        err = self._bus_error
+        if err is not None:
+            self._bus_error = None
+            raise self._fault(f"can_bus_error: {err}")
+        active, source = self._rig_estop
+        if active:
+            raise self._fault(f"can_estop: e-stop frame from the rig (source {source})")
+        if hb is not None and hb[1] == HOST_STATE["fault"]:
+            raise self._fault(f"can_rig_fault: rig reports fault code {hb[2]}")
+        rej = self._rejects
+        self._rej_window.append(rej - self._rej_seen)
+        self._rej_seen = rej
+        if c.reject_limit and sum(self._rej_window) >= c.reject_limit:
+            raise self._fault(f"can_integrity: {sum(self._rej_window)} frames rejected within {c.watchdog_periods} periods (last: {self._last_reject})")
+        # watchdogs
+        if js is not None and js.seq != self._consumed_js:
+            self._consumed_js = js.seq
+            self._missed = 0
+        else:
+            self._missed += 1
+            self.max_missed = max(self.max_missed, self._missed)
+            if self._missed >= c.watchdog_periods:
+                why = f" (last rejected: {self._last_reject})" if self._last_reject else ""
+                raise self._fault(f"can_watchdog: no valid JointState for {self._missed} periods{why}")
+        if c.pilot_watchdog_periods:
+            if pilot is not None and pilot[0] != self._consumed_ps:
+                self._consumed_ps = pilot[0]
+                self._missed_pilot = 0
+            else:
+                self._missed_pilot += 1
+                if self._missed_pilot >= c.pilot_watchdog_periods:
+                    raise self._fault(f"can_watchdog: no valid PilotState for {self._missed_pilot} periods")
+        if c.heartbeat_timeout_periods:
+            if hb is not None and hb[0] != self._consumed_hb:
+                self._consumed_hb = hb[0]
+                self._hb_age = 0
+            else:
+                self._hb_age += 1
+                if self._hb_age >= c.heartbeat_timeout_periods:
+                    raise self._fault(f"can_heartbeat_lost: no valid RigHeartbeat for {self._hb_age} periods")
+        # the state
+        event, stance = 0, False
+        if gait is not None:
+            stride, heel, stance = gait
+            if self._prev_stride is None:
+                event = heel
+            elif stride != self._prev_stride:
+                event = 1
+            self._prev_stride = stride
+        th_h, dth_h = (pilot[1], pilot[2]) if pilot is not None else (math.nan, math.nan)
+        state = PlantState(t=t, theta=js.angle, dtheta=js.velocity, theta_h=th_h, dtheta_h=dth_h, tau_h=js.tau_h, gait_event=event, stance=stance, status=js.status)
+        self._last_state = state
+        return state
+
+    def write(self, cmd: Command) -> None:
+        """Send one TorqueCommand (and every ``heartbeat_every`` ticks a HostHeartbeat).
+
+        Raises:
+            PlantFault: ``can_torque_range`` (non-finite or outside the DBC
+                range; a disabled zero command goes out instead),
+                ``can_send_error`` (the bus refused the frame).
+        """
+        enable = bool(cmd.enable)
+        tau = cmd.tau
+        if isinstance(tau, np.ndarray):
+            t0 = float(tau.flat[0]) if tau.size else 0.0
+            t1 = float(tau.flat[1]) if tau.size > 1 else 0.0
+        else:
+            t0, t1 = float(tau), 0.0
+        if not enable:
+            t0 = t1 = 0.0
+        self._tx_count += 1
+        if self._tx_count % self.config.heartbeat_every == 0:
+            self._send_heartbeat("running" if enable else "ready")
+        self._tx_alive = alive = (self._tx_alive + 1) & 0xF
+        try:
+            data = self.codec.encode("TorqueCommand", {"Torque_J0": t0, "Torque_J1": t1, "Enable": enable}, alive)
+        except CodecError as exc:
+            self._sent_at[alive] = 0.0
+            self._send("TorqueCommand", self.codec.encode("TorqueCommand", {"Enable": 0}, alive))
+            raise self._fault(f"can_torque_range: {exc}") from None
+        self._sent_at[alive] = time.perf_counter()
+        self._send("TorqueCommand", data)
+
+    def stop(self) -> None:
+        """Zero torque (Enable 0), HostHeartbeat Stopped, stop the threads, close the log and an owned bus.  Idempotent."""
+        bus = self._bus
+        if bus is not None and self._running:
+            try:
+                self._tx_alive = (self._tx_alive + 1) & 0xF
+                self._send("TorqueCommand", self.codec.encode("TorqueCommand", {"Enable": 0}, self._tx_alive))
+                self._send_heartbeat("stopped")
+            except PlantFault:
+                pass
+        self._running = False
+        if self._reader is not None:
+            self._reader.join(1.0)
+            self._reader = None
+        self.stop_log()
+        if bus is not None and bus is not self._external_bus:
+            try:
+                bus.shutdown()
+            except Exception:
+                pass
+        self._bus = None
+
+    # -- operator actions ------------------------------------------------------
+    def send_estop(self, active: bool = True) -> None:
+        """Send an EStop frame (source: host console); the rig latches zero torque."""
+        self._tx_estop_alive = (self._tx_estop_alive + 1) & 0xF
+        self._send("EStop", self.codec.encode("EStop", {"EStopActive": int(active), "Source": 0}, self._tx_estop_alive))
+
+    def start_log(self, path: str | Path) -> Path:
+        """Write every frame sent and received from now on to ``path`` (``.blf``, ``.log``, ``.asc``).
+
+        A log already open is closed first.  Returns the path.
+        """
+        self.stop_log()
+        self._log = CanLog(path)
+        return self._log.path
+
+    def stop_log(self) -> int:
+        """Close the log (if any); returns the number of frames written."""
+        log, self._log = self._log, None
+        return log.close() if log is not None else 0
+
+    @property
+    def log_path(self) -> Path | None:
+        """The open log file, if any."""
+        return self._log.path if self._log is not None else None
+
+    # -- diagnostics -----------------------------------------------------------
+    def rtt_stats(self) -> dict[str, float]:
+        """TorqueCommand sent -> answering JointState decoded (ms): n, p50, p99, max."""
+        n = min(self._rtt_n, self._rtt.size)
+        if n == 0:
+            return {"n": 0, "p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
+        r = self._rtt[:n] * 1e3
+        return {"n": int(self._rtt_n), "p50_ms": float(np.percentile(r, 50)), "p99_ms": float(np.percentile(r, 99)), "max_ms": float(r.max())}
+
+    def rejected(self) -> int:
+        """Frames rejected so far (all REJECT_KINDS)."""
+        return sum(self.counters[k] for k in REJECT_KINDS)
+
+    def diagnostics(self) -> dict[str, Any]:
+        """A snapshot for the console and the recording: counters, watchdog, round trip, log."""
+        return {
+            "counters": dict(self.counters),
+            "rejected": self.rejected(),
+            "missed_periods": self._missed,
+            "max_missed_periods": self.max_missed,
+            "rtt": self.rtt_stats(),
+            "last_fault": self.last_fault,
+            "last_reject": self._last_reject,
+            "log": {"path": str(self._log.path), "written": self._log.written, "errors": self._log.errors} if self._log is not None else None,
+            "bus": f"{self.interface}:{self.channel}" if self._external_bus is None else str(getattr(self._external_bus, "channel_info", "external")),
+        }
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "can", "interface": self.interface, "channel": self.channel, "bitrate": self.bitrate, "dt": self.dt, "config": self.config.to_dict()}
+
+    # -- internals -------------------------------------------------------------
+    def _fault(self, reason: str) -> PlantFault:
+        self.last_fault = reason
+        return PlantFault(reason)
+
+    def _send(self, name: str, data: bytearray) -> None:
+        bus = self._bus
+        if bus is None:
+            raise self._fault("can_send_error: bus not open")
+        msg = can.Message(arbitration_id=self._spec[name].frame_id, data=data, is_extended_id=False, timestamp=time.time(), is_rx=False)
+        try:
+            bus.send(msg, timeout=self.dt)
+        except Exception as exc:
+            self.counters["tx_errors"] += 1
+            raise self._fault(f"can_send_error: {name}: {type(exc).__name__}: {exc}") from None
+        self.counters["tx_frames"] += 1
+        log = self._log
+        if log is not None:
+            log.put(msg)
+
+    def _send_heartbeat(self, state: str) -> None:
+        self._tx_hb_alive = (self._tx_hb_alive + 1) & 0xF
+        self._send("HostHeartbeat", self.codec.encode("HostHeartbeat", {"State": HOST_STATE[state]}, self._tx_hb_alive))
+
+    def _read_loop(self) -> None:
+        """The reader thread: never dies of a bus or codec exception while running."""
+        backoff = 0.001
+        counters = self.counters
+        while self._running:
+            bus = self._bus
+            try:
+                msg = bus.recv(0.05) if bus is not None else None
+            except Exception as exc:  # python-can #1667: a recv() error must not end the reader
+                if not self._running:
+                    break
+                counters["bus_error"] += 1
+                self._bus_error = f"{type(exc).__name__}: {exc}"
+                time.sleep(backoff)
+                backoff = min(0.05, backoff * 2)
+                continue
+            backoff = 0.001
+            if msg is None:
+                continue
+            try:
+                self._handle(msg)
+            except Exception as exc:  # a bug here is a fault, not a dead reader
+                counters["bus_error"] += 1
+                self._bus_error = f"reader: {type(exc).__name__}: {exc}"
+            log = self._log
+            if log is not None:
+                log.put(msg)
+
+    def _reject(self, kind: str) -> None:
+        self.counters[kind] += 1
+        self._rejects += 1
+        self._last_reject = kind
+
+    def _handle(self, msg: can.Message) -> None:
+        counters = self.counters
+        counters["rx_frames"] += 1
+        fid = msg.arbitration_id
+        kind, spec, values, alive = self.codec.check(fid, msg.data, is_extended=msg.is_extended_id, is_error=msg.is_error_frame, is_remote=msg.is_remote_frame)
+        if kind is not None:
+            if kind == "unknown_id":
+                counters["unknown_id"] += 1
+            else:
+                self._reject(kind)
+            return
+        kind, lost = self._alive.check(fid, alive)
+        if kind is not None:
+            self._reject(kind)
+            return
+        if fid == self._id_js:
+            if self._tx_count and ((self._tx_alive - int(values["CmdEcho"])) & 0xF) > self.config.max_age:
+                self._reject("stale")
+                return
+            counters["lost_frames"] += lost
+            counters["valid"] += 1
+            echo = int(values["CmdEcho"])
+            sent = self._sent_at[echo]
+            if sent:
+                self._sent_at[echo] = 0.0
+                if self._rtt.size:
+                    self._rtt[self._rtt_n % self._rtt.size] = time.perf_counter() - sent
+                    self._rtt_n += 1
+            self._seq += 1
+            js = _Joint(self._seq, values["Angle"], values["Velocity"], values["InteractionTorque"], int(values["Status"]))
+            with self._cond:
+                self._js = js
+                self._cond.notify_all()
+            return
+        counters["lost_frames"] += lost
+        counters["valid"] += 1
+        self._seq += 1
+        if fid == self._id_ps:
+            self._pilot = (self._seq, values["ThighAngle"], values["ThighVelocity"])
+        elif fid == self._id_gait:
+            self._gait = (int(values["StrideCount_L"]), int(values["HeelStrike_L"]), bool(values["Stance_L"]))
+        elif fid == self._id_hb:
+            self._rig_hb = (self._seq, int(values["State"]), int(values["FaultCode"]))
+        elif fid == self._id_estop:
+            if int(values["Source"]) != 0:  # our own e-stop echoed by a bridge is not the rig's
+                self._rig_estop = (bool(values["EStopActive"]), int(values["Source"]))

@@ -1,0 +1,520 @@
+"""The rig emulator: a SimPlant behind the mipexo CAN protocol, with fault injection.
+
+It plays the ``RIG`` node of ``assets/can/mipexo.dbc``: it takes
+TorqueCommand frames (checked with the same codec as the host: CRC, length,
+range, alive counter) and answers with PilotState, GaitEvent (on change and
+every ``gait_every`` steps), RigHeartbeat and JointState, in that order, so
+JointState closes each cycle.
+
+Clocks:
+    ``command`` (default): one simulation step per valid TorqueCommand, so an
+        offline (lockstep) engine and the emulator advance together and a
+        trial over CAN is the trial on the direct SimPlant, frame for frame.
+        A HostHeartbeat ``Boot`` restarts the simulation at t = 0 and
+        publishes the initial state.
+    ``wall``: a free-running 1/dt clock, as a real rig; the newest valid
+        command is held, and no valid command for ``cmd_timeout_steps`` steps
+        zeroes the torque (the rig's own watchdog).
+
+Faults (:meth:`RigEmulator.inject`), on the frames the rig sends:
+    ``drop``     drop frames of ``messages`` (default JointState) with probability ``prob``
+    ``delay``    hold cycle frames back by ``steps`` steps
+    ``corrupt``  break the checksum of ``messages``
+    ``freeze``   stop the alive counter of ``messages``
+    ``silent``   send nothing at all
+    ``garbage``  also send ``per_step`` malformed frames per step (unknown and
+                 extended IDs, wrong lengths, random payloads on the rig's IDs)
+
+Threads: one reader thread (and in ``wall`` mode one clock thread); every
+public method may be called from any thread.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+import random
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from backend.can_rig import AliveCheck, Codec, load_dbc
+from backend.can_rig._plant import HOST_STATE
+from backend.params import ParameterError, Validated, choice, param
+from backend.types import STATUS_ESTOP, Command
+
+from .plant import SimPlant
+
+__all__ = ["EmulatorConfig", "RigEmulator", "FAULTS", "RemoteBridge", "RIG_FAULT"]
+
+FAULTS = ("drop", "delay", "corrupt", "freeze", "silent", "garbage")
+
+# RigHeartbeat.FaultCode
+RIG_FAULT = {"none": 0, "command_timeout": 1, "host_heartbeat_lost": 2, "estop": 3, "invalid_command": 4}
+
+_CYCLE = ("PilotState", "GaitEvent", "RigHeartbeat", "JointState")
+
+
+@dataclass(frozen=True)
+class EmulatorConfig(Validated):
+    """How the emulated rig behaves (steps are emulator periods of ``dt``)."""
+
+    clock: str = choice("command", ("command", "wall"), doc="command: one step per TorqueCommand (lockstep); wall: free-running 1/dt")
+    dt: float = param(1e-3, lo=1e-4, hi=0.02, unit="s", doc="simulation step")
+    heartbeat_every: int = param(10, lo=1, hi=100_000, doc="RigHeartbeat every this many steps")
+    gait_every: int = param(10, lo=1, hi=100_000, doc="GaitEvent every this many steps (and on every change)")
+    cmd_timeout_steps: int = param(20, lo=1, hi=1_000_000, doc="wall clock: no valid TorqueCommand for this many steps -> zero torque")
+    host_timeout_steps: int = param(0, lo=0, hi=1_000_000, doc="wall clock: no HostHeartbeat for this many steps -> rig fault until the host boots again (0: off)")
+    max_counter_delta: int = param(2, lo=1, hi=14, doc="largest accepted AliveCounter step of host frames")
+    stance_fraction: float = param(0.6, lo=0.05, hi=0.95, doc="part of a gait cycle the foot is on the ground")
+    seed: int = param(0, lo=0, hi=2**31 - 1, doc="fault-injection random seed")
+
+
+@dataclass
+class _Fault:
+    kind: str
+    messages: frozenset[str]
+    prob: float = 1.0
+    steps: int = 20
+    per_step: int = 8
+    start: int = 0
+    stop: int | None = None
+
+    def active(self, step: int) -> bool:
+        return step >= self.start and (self.stop is None or step < self.stop)
+
+
+@dataclass
+class _History:
+    """One entry per simulation step: what the rig applied and the true state it reached."""
+
+    step: list[int] = field(default_factory=list)
+    t: list[float] = field(default_factory=list)
+    tau: list[float] = field(default_factory=list)
+    enable: list[bool] = field(default_factory=list)
+    theta: list[float] = field(default_factory=list)
+    theta_h: list[float] = field(default_factory=list)
+
+    def clear(self) -> None:
+        for v in vars(self).values():
+            v.clear()
+
+
+class RigEmulator:
+    """The simulated leg and pilot as a CAN node.
+
+    Args:
+        plant: the simulated leg (default: ``SimPlant()``); its ``dt`` should
+            equal ``config.dt``.
+        bus: an open bus to use (not shut down by :meth:`stop`); otherwise
+            one is opened from ``interface``/``channel``.
+        config: behaviour (clock, rates, watchdog); ``**options`` override fields.
+        dbc_path: the DBC (default ``assets/can/mipexo.dbc``).
+    """
+
+    def __init__(
+        self,
+        plant: SimPlant | None = None,
+        *,
+        bus: can.BusABC | None = None,
+        interface: str = "virtual",
+        channel: str = "mipexo",
+        config: EmulatorConfig | None = None,
+        dbc_path: str | Path | None = None,
+        bus_kwargs: dict[str, Any] | None = None,
+        **options: Any,
+    ) -> None:
+        base = config if config is not None else EmulatorConfig()
+        self.config: EmulatorConfig = base.replace(**options) if options else base
+        self.plant = plant if plant is not None else SimPlant(dt=self.config.dt)
+        self.codec = Codec(load_dbc(dbc_path), node="RIG")
+        self._ids = {n: s.frame_id for n, s in self.codec.by_name.items()}
+        self._rig_ids = [s.frame_id for s in self.codec.by_name.values() if "RIG" in s.senders]
+        self._foreign_ids = [i for i in range(0x7FF) if i not in self.codec.by_id]
+        self._external_bus = bus
+        self._interface, self._channel, self._bus_kwargs = interface, channel, dict(bus_kwargs or {})
+        self._bus: can.BusABC | None = None
+        self._send_lock = threading.Lock()
+        self._lock = threading.RLock()  # simulation state (reader and clock threads)
+        self._running = False
+        self._threads: list[threading.Thread] = []
+        self._faults: dict[str, _Fault] = {}
+        self._rng = random.Random(self.config.seed)
+        self.history = _History()
+        self.counters: dict[str, int] = {}
+        self._reset_counters()
+        self._reset_session()
+
+    # -- lifecycle -------------------------------------------------------------
+    def start(self) -> "RigEmulator":
+        """Open the bus and start the threads (returns self)."""
+        if self._running:
+            return self
+        self._bus = self._external_bus if self._external_bus is not None else can.Bus(interface=self._interface, channel=self._channel, **self._bus_kwargs)
+        self._running = True
+        reader = threading.Thread(target=self._read_loop, name="rig-rx", daemon=True)
+        self._threads = [reader]
+        if self.config.clock == "wall":
+            self._threads.append(threading.Thread(target=self._clock_loop, name="rig-clock", daemon=True))
+        for th in self._threads:
+            th.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the threads and close an owned bus.  Idempotent."""
+        self._running = False
+        for th in self._threads:
+            th.join(1.0)
+        self._threads = []
+        bus, self._bus = self._bus, None
+        if bus is not None and bus is not self._external_bus:
+            bus.shutdown()
+
+    def __enter__(self) -> "RigEmulator":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # -- fault injection -------------------------------------------------------
+    def inject(
+        self,
+        kind: str,
+        *,
+        messages: tuple[str, ...] | None = None,
+        prob: float = 1.0,
+        steps: int = 20,
+        per_step: int = 8,
+        at_step: int | None = None,
+        duration: int | None = None,
+    ) -> None:
+        """Start fault ``kind`` (one of FAULTS) now or at step ``at_step``, for ``duration`` steps (None: until cleared).
+
+        Args:
+            messages: frames it applies to (drop, corrupt, freeze; default
+                JointState; delay: default the cycle frames).
+            prob: drop probability.
+            steps: delay in steps.
+            per_step: garbage frames per step.
+        """
+        if kind not in FAULTS:
+            raise ParameterError("RigEmulator.inject.kind", kind, "one of " + ", ".join(FAULTS))
+        if not (0.0 <= prob <= 1.0):
+            raise ParameterError("RigEmulator.inject.prob", prob, "in [0, 1]")
+        names = set(messages) if messages is not None else ({"PilotState", "GaitEvent", "JointState"} if kind == "delay" else {"JointState"})
+        unknown = names - set(self._ids)
+        if unknown:
+            raise ParameterError("RigEmulator.inject.messages", sorted(unknown), "DBC message names: " + ", ".join(sorted(self._ids)))
+        with self._lock:
+            start = self._step if at_step is None else int(at_step)
+            self._faults[kind] = _Fault(kind, frozenset(names), float(prob), int(steps), int(per_step), start, None if duration is None else start + int(duration))
+
+    def clear(self, kind: str | None = None) -> None:
+        """End one fault (or all)."""
+        with self._lock:
+            if kind is None:
+                self._faults.clear()
+            else:
+                self._faults.pop(kind, None)
+
+    def active_faults(self) -> list[str]:
+        with self._lock:
+            return [k for k, f in self._faults.items() if f.active(self._step)]
+
+    def press_estop(self) -> None:
+        """The rig's e-stop button: zero torque, Status e-stop bit, an EStop frame (repeated with each heartbeat)."""
+        with self._lock:
+            self._estop = True
+            self._estop_source = 1
+            self._send_estop()
+
+    def release_estop(self) -> None:
+        with self._lock:
+            self._estop = False
+            self._send_estop()
+
+    # -- state -----------------------------------------------------------------
+    @property
+    def step(self) -> int:
+        """Simulation steps since the last boot."""
+        return self._step
+
+    def _reset_counters(self) -> None:
+        self.counters = dict.fromkeys(("rx_frames", "valid", "rejected", "unknown_id", "commands", "boots", "tx_frames", "suppressed", "garbage", "bus_error"), 0)
+
+    def _reset_session(self) -> None:
+        self._step = 0
+        self._tx_alive: dict[str, int] = dict.fromkeys(self._ids, 0)
+        self._alive = AliveCheck(self.config.max_counter_delta)
+        self._cmd = (0.0, False, 0, -(10**9))  # tau, enable, command counter, step of the last valid command
+        self._last_host_hb = 0
+        self._rig_fault = 0
+        self._estop = False
+        self._estop_source = 0
+        self._stride = 0
+        self._gait_prev: tuple | None = None
+        self._delayed: list[tuple[int, int, bytearray]] = []
+        self._frozen: dict[str, int] = {}
+        self._state = None
+
+    # -- the simulation --------------------------------------------------------
+    def _boot(self) -> None:
+        """A host (re)connected: new session.  Command clock: the simulation restarts at t = 0."""
+        with self._lock:
+            self.counters["boots"] += 1
+            if self.config.clock == "command":
+                faults = self._faults
+                self._reset_session()
+                self._faults = {k: f for k, f in faults.items() if f.start > 0}  # scheduled faults survive a boot
+                self.history.clear()
+                self.plant.start()
+                self._state = self.plant.read(0.0, self.config.dt)
+                self._emit_cycle(self._state)
+            else:
+                self._alive.reset()
+                self._rig_fault = 0
+                self._last_host_hb = self._step
+
+    def _applied(self) -> tuple[float, bool]:
+        tau, enable, _, at = self._cmd
+        if self._estop or self._rig_fault or not enable:
+            return 0.0, False
+        if self.config.clock == "wall" and self._step - at >= self.config.cmd_timeout_steps:
+            return 0.0, False
+        return tau, True
+
+    def _advance(self) -> None:
+        """One step of dt with the applied torque held, then publish the new state."""
+        tau, enable = self._applied()
+        self.plant.write(Command(tau=tau, enable=enable))
+        self._step += 1
+        t = self._step * self.config.dt
+        state = self.plant.read(t, self.config.dt)
+        self._state = state
+        h, tr = self.history, self.plant.truth
+        h.step.append(self._step)
+        h.t.append(t)
+        h.tau.append(tau)
+        h.enable.append(enable)
+        h.theta.append(tr.theta)
+        h.theta_h.append(tr.theta_h)
+        c = self.config
+        if c.clock == "wall" and c.host_timeout_steps and self._step - self._last_host_hb >= c.host_timeout_steps and not self._rig_fault:
+            self._rig_fault = RIG_FAULT["host_heartbeat_lost"]
+        self._emit_cycle(state)
+
+    def _gait(self, t: float, event: int) -> dict:
+        pilot = self.plant.pilot
+        frac = (pilot.phase(t) / (2.0 * math.pi)) % 1.0 if hasattr(pilot, "phase") else 0.0
+        stance = frac < self.config.stance_fraction
+        if event:
+            self._stride = (self._stride + 1) & 0xFF
+        prev_stance = self._gait_prev[2] if self._gait_prev is not None else stance
+        toe_off = int(prev_stance and not stance)
+        return {"HeelStrike_L": int(event), "ToeOff_L": toe_off, "Stance_L": int(stance), "StrideCount_L": self._stride}
+
+    def _emit_cycle(self, state) -> None:
+        step = self._step
+        if self._delayed:
+            due = [d for d in self._delayed if d[0] <= step]
+            if due:
+                self._delayed = [d for d in self._delayed if d[0] > step]
+                for _, fid, data in due:
+                    self._send_raw(fid, data)
+        g = self._faults.get("garbage")
+        if g is not None and g.active(step):
+            self._send_garbage(g.per_step)
+        self._emit("PilotState", {"ThighAngle": state.theta_h, "ThighVelocity": state.dtheta_h, "ShankAngle": math.nan})
+        gait = self._gait(state.t, state.gait_event)
+        key = (gait["HeelStrike_L"], gait["ToeOff_L"], gait["Stance_L"], gait["StrideCount_L"])
+        if step % self.config.gait_every == 0 or key != self._gait_prev:
+            self._emit("GaitEvent", gait)
+        self._gait_prev = key
+        if step % self.config.heartbeat_every == 0:
+            self._emit_heartbeat()
+            if self._estop:
+                self._send_estop()
+        status = STATUS_ESTOP if self._estop else 0
+        echo = self._cmd[2]
+        self._emit("JointState", {"Angle": state.theta, "Velocity": state.dtheta, "InteractionTorque": state.tau_h, "Status": status, "CmdEcho": echo})
+
+    def _emit_heartbeat(self) -> None:
+        if self._rig_fault or self._estop:
+            st, code = HOST_STATE["fault"], self._rig_fault or RIG_FAULT["estop"]
+        else:
+            st, code = (HOST_STATE["running"] if self._cmd[1] else HOST_STATE["ready"]), 0
+        self._emit("RigHeartbeat", {"State": st, "FaultCode": code})
+
+    def _send_estop(self) -> None:
+        self._emit("EStop", {"EStopActive": int(self._estop), "Source": self._estop_source or 1})
+
+    # -- frames out ------------------------------------------------------------
+    def _emit(self, name: str, values: dict) -> None:
+        step = self._step
+        faults = self._faults
+        f = faults.get("silent")
+        if f is not None and f.active(step):
+            self.counters["suppressed"] += 1
+            return
+        f = faults.get("drop")
+        if f is not None and f.active(step) and name in f.messages and (f.prob >= 1.0 or self._rng.random() < f.prob):
+            self.counters["suppressed"] += 1
+            return
+        f = faults.get("freeze")
+        if f is not None and f.active(step) and name in f.messages:
+            alive = self._frozen.setdefault(name, self._tx_alive[name])
+        else:
+            self._frozen.pop(name, None)
+            self._tx_alive[name] = alive = (self._tx_alive[name] + 1) & 0xF
+        data = self.codec.encode(name, values, alive, sna_if_invalid=True)
+        f = faults.get("corrupt")
+        if f is not None and f.active(step) and name in f.messages:
+            data[-1] ^= 0xA5
+        f = faults.get("delay")
+        if f is not None and f.active(step) and name in f.messages and f.steps > 0:
+            self._delayed.append((step + f.steps, self._ids[name], data))
+            return
+        self._send_raw(self._ids[name], data)
+
+    def _send_garbage(self, n: int) -> None:
+        rng = self._rng
+        for _ in range(n):
+            r = rng.random()
+            ext = False
+            if r < 0.25:  # an ID nobody owns
+                fid = rng.choice(self._foreign_ids)
+                data = bytearray(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))
+            elif r < 0.35:  # extended ID
+                fid, ext = rng.getrandbits(29), True
+                data = bytearray(rng.getrandbits(8) for _ in range(8))
+            elif r < 0.65:  # a rig ID, wrong length
+                fid = rng.choice(self._rig_ids)
+                good = self.codec.by_id[fid].length
+                dlc = rng.choice([d for d in range(9) if d != good])
+                data = bytearray(rng.getrandbits(8) for _ in range(dlc))
+            else:  # a rig ID, right length, random payload
+                fid = rng.choice(self._rig_ids)
+                data = bytearray(rng.getrandbits(8) for _ in range(self.codec.by_id[fid].length))
+            self.counters["garbage"] += 1
+            self._send_raw(fid, data, extended=ext)
+
+    def _send_raw(self, fid: int, data: bytearray, *, extended: bool = False) -> None:
+        bus = self._bus
+        if bus is None:
+            return
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=extended, timestamp=time.time())
+        try:
+            with self._send_lock:
+                bus.send(msg)
+            self.counters["tx_frames"] += 1
+        except Exception:
+            self.counters["bus_error"] += 1
+
+    # -- frames in -------------------------------------------------------------
+    def _read_loop(self) -> None:
+        while self._running:
+            bus = self._bus
+            try:
+                msg = bus.recv(0.05) if bus is not None else None
+            except Exception:
+                if not self._running:
+                    break
+                self.counters["bus_error"] += 1
+                time.sleep(0.005)
+                continue
+            if msg is None:
+                continue
+            try:
+                self._handle(msg)
+            except Exception:
+                self.counters["bus_error"] += 1
+
+    def _handle(self, msg: can.Message) -> None:
+        self.counters["rx_frames"] += 1
+        fid = msg.arbitration_id
+        kind, spec, values, alive = self.codec.check(fid, msg.data, is_extended=msg.is_extended_id, is_error=msg.is_error_frame, is_remote=msg.is_remote_frame)
+        if kind is not None:
+            self.counters["unknown_id" if kind == "unknown_id" else "rejected"] += 1
+            return
+        name = spec.name
+        if name == "HostHeartbeat" and int(values["State"]) == HOST_STATE["boot"]:
+            self.counters["valid"] += 1
+            self._boot()
+            self._alive.check(fid, alive)
+            return
+        kind, _ = self._alive.check(fid, alive)
+        if kind is not None:
+            self.counters["rejected"] += 1
+            return
+        self.counters["valid"] += 1
+        with self._lock:
+            if name == "TorqueCommand":
+                self.counters["commands"] += 1
+                self._cmd = (float(values["Torque_J0"]), bool(values["Enable"]), alive, self._step)
+                if self.config.clock == "command" and self._state is not None:
+                    self._advance()
+            elif name == "HostHeartbeat":
+                self._last_host_hb = self._step
+            elif name == "EStop" and int(values["Source"]) == 0:
+                self._estop = bool(values["EStopActive"])
+                self._estop_source = 0
+
+    def _clock_loop(self) -> None:
+        dt = self.config.dt
+        with self._lock:
+            if self._state is None:
+                self.plant.start()
+                self._state = self.plant.read(0.0, dt)
+        nxt = time.perf_counter()
+        while self._running:
+            nxt += dt
+            now = time.perf_counter()
+            if nxt > now:
+                time.sleep(nxt - now)
+            elif now - nxt > 5 * dt:  # fell behind (suspended): skip, do not burst
+                nxt = now
+            with self._lock:
+                self._advance()
+
+
+class RemoteBridge:
+    """A python-can-remote server on a loopback address, bridging a ``virtual`` channel to websocket clients.
+
+    The emulator sits on ``can.Bus(interface="virtual", channel=channel)`` in
+    this process; a host connects with ``can.Bus(interface="remote",
+    channel=f"ws://127.0.0.1:{port}/")``.  Only loopback addresses are accepted.
+
+    Args:
+        host: loopback address to bind (``127.0.0.1`` or ``::1``).
+        port: TCP port (0: any free one; see :attr:`port`).
+        channel: the virtual channel served.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, *, channel: str = "mipexo-rig") -> None:
+        try:
+            loop = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loop = host == "localhost"
+        if not loop:
+            raise ParameterError("RemoteBridge.host", host, "a loopback address (127.0.0.1, ::1, localhost)")
+        from can_remote.server import RemoteServer
+
+        self.channel = channel
+        self.server = RemoteServer(host, port, channel=channel, interface="virtual")
+        self.host = host
+        self.port = int(self.server.server_address[1])
+        self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1}, name="can-remote", daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}/"
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+        self._thread.join(1.0)
