@@ -439,8 +439,17 @@ class EngineHost:
 
 def main(cfg: EngineConfig, rx, tx) -> None:
     """Entry point of the engine process (``multiprocessing.Process(target=main, ...)``)."""
+    import signal
+
     sys.setswitchinterval(2e-4)  # the learning thread must not hold the GIL across a deadline
     host = EngineHost(cfg, rx, tx)
+    # Ctrl-C in a terminal reaches the whole process group: the console decides when the engine stops
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _term(signum, frame) -> None:
+        host.running = False
+
+    signal.signal(signal.SIGTERM, _term)
     try:
         host.run()
     finally:

@@ -1,0 +1,346 @@
+"""The viser view: 3D legs, uPlot plots, status, gain sliders and trial controls.
+
+Threading: viser runs its own server thread; GUI callbacks run in viser's
+threads and call the :class:`~console.runtime.Runtime` (never the engine
+directly).  A view thread at ``fps`` reads the newest samples from the
+runtime's history and updates the scene inside ``server.atomic()``; the plots
+(uPlot arrays of the last ``window`` seconds, decimated) and the status text
+update at lower rates.  viser is never touched from the engine process.
+
+Sliders and the API share the runtime's gain store: a change from any source
+is an event, and the view sets every slider to the store's value, so all
+browser clients and the API agree.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from backend.gains import Gains
+from backend.params import ParameterError, spec
+
+from .runtime import CONTROLLERS, PILOTS, Conflict, Event, Runtime
+
+__all__ = ["ConsoleView"]
+
+COLORS = {
+    "pilot": (150, 150, 150),
+    "exo": (31, 119, 180),
+    "pred": (255, 127, 14),
+    "tau": (214, 39, 40),
+}
+
+LABELS = {
+    "k_s": "k_s (N·m/rad)",
+    "k_d": "k_d (N·m·s/rad)",
+    "alpha": "α",
+    "lam": "λ",
+    "learn_gain": "learn gain L",
+    "k_c": "k_c (N·m/rad)",
+    "k_b": "k_b (N·m·s/rad)",
+    "model_error": "model error",
+    "amplitude": "pilot amplitude (rad)",
+    "omega": "pilot ω (rad/s)",
+}
+
+
+def _slider_range(md: dict) -> tuple[float, float, float]:
+    lo, hi = float(md["lo"]), float(md["hi"])
+    span = hi - lo
+    step = 10 ** math.floor(math.log10(span / 1000.0)) if span > 0 else 1.0
+    if md.get("lo_open"):
+        lo += step
+    if md.get("hi_open"):
+        hi -= step
+    return lo, hi, step
+
+
+def _quat_y(theta: float) -> tuple[float, float, float, float]:
+    """wxyz of a rotation by ``theta`` about +y (theta = 0: hanging along -z)."""
+    h = 0.5 * (theta if math.isfinite(theta) else 0.0)
+    return (math.cos(h), 0.0, math.sin(h), 0.0)
+
+
+class ConsoleView:
+    """The operator's browser view, served by viser on ``host:port``.
+
+    Args:
+        runtime: the console runtime (started).
+        host: bind address (127.0.0.1 by default).
+        port: viser port.
+        fps: scene update rate (Hz).
+        window: seconds shown in the plots.
+    """
+
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 30.0, window: float = 10.0) -> None:
+        self.rt = runtime
+        self.host, self.port = host, port
+        self.fps = fps
+        self.window = window
+        self.server: viser.ViserServer | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.sliders: dict[str, viser.GuiSliderHandle] = {}
+        self._events_dirty = True
+        self.frames = 0
+
+    # -- lifecycle -------------------------------------------------------------
+    def start(self) -> "ConsoleView":
+        self.server = viser.ViserServer(host=self.host, port=self.port, label="mipexo", verbose=False)
+        self.port = self.server.get_port()
+        self._build_scene()
+        self._build_gui()
+        self.rt.subscribe(self._on_event)
+        self._thread = threading.Thread(target=self._loop, name="mipexo-view", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self.rt.unsubscribe(self._on_event)
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if self.server is not None:
+            self.server.stop()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    # -- scene -----------------------------------------------------------------
+    def _build_scene(self) -> None:
+        s = self.server.scene
+        s.set_up_direction("+z")
+        s.add_grid("/grid", width=2.0, height=2.0, plane="xz", position=(0.0, 0.05, -0.5), cell_size=0.1)
+        s.add_icosphere("/hip", radius=0.03, color=(60, 60, 60))
+        L = 0.43 if self.rt.preset == "rig_like" else 0.3
+        self.leg_length = L
+        self.legs = {}
+        for name, opacity, width, dy in (("pilot", 0.35, 0.05, 0.04), ("exo", None, 0.04, 0.0), ("pred", 0.45, 0.03, -0.04)):
+            frame = s.add_frame(f"/legs/{name}", show_axes=False, position=(0.0, dy, 0.0))
+            s.add_box(
+                f"/legs/{name}/link",
+                color=COLORS[name],
+                dimensions=(width, width, L),
+                position=(0.0, 0.0, -L / 2),
+                opacity=opacity,
+            )
+            self.legs[name] = frame
+        s.add_label("/legs/pilot/label", "pilot (ghost)", position=(0.0, 0.0, -L - 0.03))
+        s.add_label("/legs/pred/label", "predicted", position=(0.0, 0.0, -L - 0.08))
+        self.arrow = s.add_arrows(
+            "/tau_h",
+            points=np.array([[[0.0, 0.0, -0.3], [0.0, 0.0, -0.3]]], dtype=np.float32),
+            colors=COLORS["tau"],
+            shaft_radius=0.008,
+            head_radius=0.02,
+            head_length=0.03,
+        )
+
+    # -- GUI ---------------------------------------------------------------------
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        rt = self.rt
+        gui.configure_theme(control_width="large", dark_mode=False)
+        self.status_md = gui.add_markdown("starting ...")
+        with gui.add_folder("Trial"):
+            self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
+            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next trial")
+            self.start_btn = gui.add_button("Start trial", color="green")
+            self.stop_btn = gui.add_button("Stop trial")
+            self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
+            self.estop_btn = gui.add_button("E-stop", color="red", hint="zero torque, latched until reset")
+            self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
+            self.note = gui.add_text("Note", initial_value="")
+            self.mark_btn = gui.add_button("Mark event")
+        with gui.add_folder("Gains"):
+            for name, md in spec(Gains):
+                if md.get("live"):
+                    self._add_slider(name, md, rt.gains)
+        if rt.plant == "sim":
+            from sim.rig_like import SimLive
+
+            with gui.add_folder("Simulation"):
+                for name, md in spec(SimLive):
+                    if md.get("live"):
+                        self._add_slider(name, md, rt.sim)
+        self.message = gui.add_markdown("")
+        with gui.add_folder("Events", expand_by_default=False):
+            self.events_md = gui.add_markdown("")
+        n = int(self.window * 50)
+        empty = tuple(np.zeros(n) for _ in range(4))
+        self.angle_plot = gui.add_uplot(
+            empty,
+            (
+                uplot.Series(label="t (s)"),
+                uplot.Series(label="θ_h", stroke="#969696", width=2),
+                uplot.Series(label="θ", stroke="#1f77b4", width=2),
+                uplot.Series(label="θ̂_h", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0)),
+            ),
+            title="angles (rad)",
+            scales={"x": uplot.Scale(time=False, auto=True)},
+            legend=uplot.Legend(show=True),
+            aspect=1.6,
+        )
+        self.torque_plot = gui.add_uplot(
+            empty,
+            (
+                uplot.Series(label="t (s)"),
+                uplot.Series(label="τ_h", stroke="#d62728", width=2),
+                uplot.Series(label="τ̂_h", stroke="#ff7f0e", width=1.5),
+                uplot.Series(label="τ_c", stroke="#2ca02c", width=1.5),
+            ),
+            title="torques (N·m)",
+            scales={"x": uplot.Scale(time=False, auto=True)},
+            legend=uplot.Legend(show=True),
+            aspect=1.6,
+        )
+
+        self.controller.on_update(self._on_controller)
+        self.pilot.on_update(self._on_pilot)
+        self.start_btn.on_click(lambda e: self._guard(lambda: rt.start_trial(controller=self.controller.value, pilot=self.pilot.value, source=self._who(e))))
+        self.stop_btn.on_click(lambda e: self._guard(lambda: rt.stop_trial(source=self._who(e))))
+        self.estop_btn.on_click(lambda e: self._guard(lambda: rt.estop(source=self._who(e))))
+        self.reset_btn.on_click(lambda e: self._guard(lambda: rt.reset_fault(source=self._who(e))))
+        self.record.on_update(self._on_record)
+        self.mark_btn.on_click(lambda e: self._guard(lambda: rt.mark(self.note.value, source=self._who(e))))
+
+    def _add_slider(self, name: str, md: dict, store) -> None:
+        lo, hi, step = _slider_range(md)
+        value = float(getattr(store.current, name))
+        sl = self.server.gui.add_slider(LABELS.get(name, name), min=lo, max=hi, step=step, initial_value=min(hi, max(lo, value)), hint=md.get("doc"))
+        self.sliders[name] = sl
+
+        @sl.on_update
+        def _(event, name=name, store=store, sl=sl) -> None:
+            if event.client is None:  # set by the view itself (a change from elsewhere)
+                return
+            v = float(sl.value)
+            if getattr(store.current, name) == v:
+                return
+            try:
+                store.update("slider", **{name: v})
+            except ParameterError as exc:
+                self._say(f"**rejected:** {exc}")
+                sl.value = float(getattr(store.current, name))
+
+    @staticmethod
+    def _who(event) -> str:
+        return "viser" if event is None or event.client is None else f"viser:{event.client_id}"
+
+    def _guard(self, fn) -> None:
+        try:
+            fn()
+            self._say("")
+        except (Conflict, ParameterError, RuntimeError) as exc:
+            self._say(f"**refused:** {exc}")
+
+    def _say(self, text: str) -> None:
+        self.message.content = text
+
+    def _on_controller(self, event) -> None:
+        if event.client is None:
+            return
+        self._guard(lambda: self.rt.set_controller(self.controller.value, source=self._who(event)))
+
+    def _on_pilot(self, event) -> None:
+        if event.client is None:
+            return
+        self._guard(lambda: self.rt.set_pilot(self.pilot.value, source=self._who(event)))
+
+    def _on_record(self, event) -> None:
+        if event.client is None:
+            return
+        self._guard(lambda: self.rt.set_record(self.record.value, source=self._who(event)))
+
+    def _on_event(self, ev: Event) -> None:
+        """Runtime events (any thread): keep every client's controls equal to the shared state."""
+        if ev.kind in ("gain", "sim"):
+            store = self.rt.gains if ev.kind == "gain" else self.rt.sim
+            for c in ev.data.get("changes", []):
+                sl = self.sliders.get(c["name"])
+                if sl is not None:
+                    sl.value = float(getattr(store.current, c["name"]))
+        elif ev.kind == "controller":
+            self.controller.value = self.rt.controller
+        elif ev.kind == "record":
+            self.record.value = self.rt.record
+        self._events_dirty = True
+
+    # -- update loop -----------------------------------------------------------
+    def _loop(self) -> None:
+        period = 1.0 / self.fps
+        next_t = time.monotonic()
+        k = 0
+        while not self._stop.is_set():
+            try:
+                self._frame(k)
+            except Exception as exc:  # a view glitch must not end the view
+                self._say(f"view error: {exc}")
+            k += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < 0:
+                next_t = time.monotonic()
+                delay = 0
+            self._stop.wait(delay)
+
+    def _frame(self, k: int) -> None:
+        rt = self.rt
+        last = rt.history.last(1)
+        if len(last):
+            r = last[0]
+            L = self.leg_length
+            th = float(r["theta"])
+            tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
+            p0 = np.array([0.3 * L / 0.43 * math.sin(th), 0.0, -0.3 * L / 0.43 * math.cos(th)], dtype=np.float32)
+            tangent = np.array([math.cos(th), 0.0, math.sin(th)], dtype=np.float32)
+            with self.server.atomic():
+                self.legs["pilot"].wxyz = _quat_y(float(r["theta_h"]))
+                self.legs["exo"].wxyz = _quat_y(th)
+                self.legs["pred"].wxyz = _quat_y(float(r["theta_hat"]))
+                self.arrow.points = np.stack([p0, p0 + tangent * (0.04 * tau)])[None].astype(np.float32)
+            self.frames += 1
+        if k % 3 == 0:
+            self._plots()
+        if k % 8 == 0:
+            self._status()
+        if self._events_dirty:
+            self._events_dirty = False
+            lines = [f"- {time.strftime('%H:%M:%S', time.localtime(e.time))} **{e.kind}** {e.source}: {e.text}" for e in list(rt.events)[-10:]]
+            self.events_md.content = "\n".join(reversed(lines)) or "(none)"
+
+    def _plots(self) -> None:
+        rt = self.rt
+        n = int(self.window * rt.rate)
+        h = rt.history.last(n)
+        if len(h) < 2:
+            return
+        step = max(1, int(rt.rate / 50))  # 50 points per second
+        h = h[::step]
+        t = h["t"]
+        nan = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
+        self.angle_plot.data = (t, nan(h["theta_h"]), nan(h["theta"]), nan(h["theta_hat"]))
+        self.torque_plot.data = (t, nan(h["tau_h"]), nan(h["tau_hat_h"]), nan(h["tau_c"]))
+
+    def _status(self) -> None:
+        st = self.rt.status()
+        loop = st["loop"]
+        fault = st["fault"]
+        trial = st["trial"]
+        rec = st["recording"]
+        lines = [
+            f"**loop** {loop['rate_hz']:.1f} Hz of {loop['rate_set_hz']:.0f} · p99 error {loop['p99_us']:.0f} µs · overruns {loop['overruns']} · {loop['realtime'] or '?'}",
+            f"**fault** {'🔴 ' + fault.upper() + ' (latched)' if fault else '🟢 none'} · **controller** {st['controller'].upper()}",
+            f"**trial** {trial['id'] + ' · ' + format(st['trial_time'], '.1f') + ' s' if trial else '—'}",
+            f"**recording** {rec['id'] + '.rrd · ' + str(rec['ticks_kept']) + ' ticks, ' + str(rec['ticks_lost']) + ' lost' if rec else ('armed' if st['record'] else 'off')}",
+        ]
+        if not st["engine_alive"]:
+            lines.insert(0, "**ENGINE PROCESS NOT RUNNING**")
+        self.status_md.content = "  \n".join(lines)
