@@ -74,7 +74,8 @@ class MultiPilot:
     theta_h = A(t) sin(phi(t)), phi' = omega(t).  A and omega are constant
     within a cycle and change by a quintic smoothstep over ``blend`` seconds
     centred on each join, so theta_h is C2 (the paper's "optimizations at the
-    connection points").  The pattern list repeats for as long as asked.
+    connection points").  After the last cycle the last pattern goes on, or,
+    with ``repeat=True``, the list starts again (through one more join).
 
     Args:
         cycles: (amplitude rad, angular frequency rad/s) per gait cycle.
@@ -83,7 +84,7 @@ class MultiPilot:
 
     name = "multi"
 
-    def __init__(self, cycles=MULTI_CYCLES, blend: float = 0.2, repeats: int = 50) -> None:
+    def __init__(self, cycles=MULTI_CYCLES, blend: float = 0.2, repeat: bool = False, repeats: int = 50) -> None:
         cycles = tuple((float(a), float(w)) for a, w in cycles)
         if not cycles:
             raise ParameterError("pilot.cycles", cycles, "a non-empty list of (amplitude, omega)")
@@ -94,7 +95,8 @@ class MultiPilot:
             raise ParameterError("pilot.blend", blend, f"in (0, {0.5 * shortest:g}) s (half the shortest cycle)")
         self.cycles = cycles
         self.blend = float(blend)
-        seq = list(cycles) * repeats
+        seq = list(cycles) * repeats if repeat else list(cycles)
+        self.repeat = repeat
         # Breakpoints: window k spans [a_k, a_k + blend] around the join after cycle k.
         self._A = [a for a, _ in seq]
         self._w = [w for _, w in seq]
@@ -116,6 +118,8 @@ class MultiPilot:
         if k < 0:
             w = self._w[0]
             return self._A[0], 0.0, w * t, w
+        if k + 1 >= len(self._A):  # after the last join: the last pattern goes on
+            k = len(self._A) - 2
         a = self._a[k]
         b = self.blend
         if t < a + b:  # inside window k
@@ -146,7 +150,7 @@ class MultiPilot:
         return float(sum(TWO_PI / w for w in self._w[:n]))
 
     def describe(self) -> dict:
-        return {"kind": self.name, "cycles": [list(c) for c in self.cycles], "blend": self.blend}
+        return {"kind": self.name, "cycles": [list(c) for c in self.cycles], "blend": self.blend, "repeat": self.repeat}
 
 
 PILOTS = ("sine", "multi")

@@ -162,3 +162,16 @@ def test_multi_pilot_is_C2_smooth_with_nine_cycles():
     acc = np.gradient(dth, t)
     jerk_step = np.max(np.abs(np.diff(acc)))  # no jumps in acceleration anywhere (C2)
     assert jerk_step < 0.5
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.995, 0.9])
+def test_closed_form_lwr_equals_the_incremental_recursion(lam):
+    rng = np.random.default_rng(3)
+    a, b = RhythmicDmp(DmpParams()), RhythmicDmp(DmpParams())
+    a.w = rng.normal(size=a.w.shape)
+    b.w = a.w.copy()
+    phi = np.arange(256) * 2 * math.pi / 256
+    z, ku, y = -np.sin(phi), np.cos(phi), rng.normal(size=256)
+    a.learn(phi, z, ku, y, lam=lam, incremental=True)
+    b.learn(phi, z, ku, y, lam=lam)
+    assert np.max(np.abs(a.w - b.w)) < 1e-9 * np.max(np.abs(a.w))

@@ -274,8 +274,10 @@ class DmpPredictor:
         self.dmp.set_weights(result.weights, changeover=changeover)
         if result.gated:
             # start the transformation system on the new cycle (no authority: no torque step)
-            phi = 0.0 if at_event else self.osc.phi
-            self.dmp.reset(float(np.interp(phi, self._phase_grid, result.target, period=TWO_PI)))
+            # at an event this tick integrates eq. 2 up to phase 0: start from the previous tick's phase
+            phi = -self.osc.omega * self.dt if at_event else self.osc.phi
+            target = _lowpass(result.target, self.params.n_harmonics)
+            self.dmp.reset(float(np.interp(phi % TWO_PI, self._phase_grid, target, period=TWO_PI)))
         self._target = result.target
         self._set_pattern(result.pattern_pos, result.pattern_vel, change=result.change, resid=result.resid)
         self.cycles_learned += 1
@@ -351,6 +353,13 @@ class _LearnJob:
         change = float(np.max(np.abs(pat - self.prev_pattern)))
         gated = bool(np.mean(auth) < 0.5)
         return _LearnResult(self.dmp.w, target, pat, pat_vel, change, (res_pos, res_vel), time.perf_counter() - t_start, gated)
+
+
+def _lowpass(y: np.ndarray, n_harmonics: int) -> np.ndarray:
+    """One period of y with only its first ``n_harmonics`` harmonics."""
+    spec = np.fft.rfft(y)
+    spec[n_harmonics + 1 :] = 0.0
+    return np.fft.irfft(spec, y.size)
 
 
 def _spectral_derivative(y: np.ndarray, omega: float) -> np.ndarray:
