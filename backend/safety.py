@@ -98,13 +98,15 @@ class Safety:
             return ZERO_COMMAND
         tau = cmd.tau
         if isinstance(tau, float):
-            if not (math.isfinite(tau) and math.isfinite(state.theta) and math.isfinite(state.dtheta)):
-                self.trip("nonfinite", f"tau={tau!r} theta={state.theta!r} dtheta={state.dtheta!r}")
+            th, dth = state.theta, state.dtheta
+            if not (math.isfinite(tau) and math.isfinite(th) and math.isfinite(dth)):
+                self.trip("nonfinite", f"tau={tau!r} theta={th!r} dtheta={dth!r}")
                 return ZERO_COMMAND
-            th = state.theta
             if th < lim.position_min or th > lim.position_max:
                 self.trip("position_limit", f"theta={th:.3f} rad outside [{lim.position_min:g}, {lim.position_max:g}]")
                 return ZERO_COMMAND
+            if -lim.velocity_max <= dth <= lim.velocity_max and -lim.torque_max <= tau <= lim.torque_max:
+                return cmd  # the common case, without the generic checks below
         else:
             if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(state.theta)) and np.all(np.isfinite(state.dtheta))):
                 self.trip("nonfinite", f"tau={tau!r}")

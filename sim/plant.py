@@ -93,6 +93,8 @@ class SimPlant:
         self._delay: deque[PlantState] = deque()
         self.saturated_ticks = 0
         self.truth = TrueState(0.0, th, dth, th, dth, 0.0)
+        s = self.sensors
+        self._ideal = not (s.encoder_counts or s.velocity_noise or s.torque_noise or s.delay_ticks)
 
     def read(self, t: float, dt: float) -> PlantState:
         if t > self._t:
@@ -122,12 +124,16 @@ class SimPlant:
         xh, vh = self.pilot(t)
         leg = self.leg
         tau_h = leg.k_c * (xh - x) + leg.k_b * (vh - v)
-        self.truth = TrueState(t, x, v, xh, vh, tau_h)
+        tr = self.truth
+        tr.t, tr.theta, tr.dtheta, tr.theta_h, tr.dtheta_h, tr.tau_h = t, x, v, xh, vh, tau_h
         # gait events: the pilot's own phase crossing a multiple of 2 pi (plantar sensor)
         cycle = math.floor(self.pilot.phase(t) / (2.0 * math.pi) + 1e-9)
         event = 1 if (t == 0.0 or cycle > self._cycle) else 0
-        self._cycle = max(cycle, self._cycle)
+        if cycle > self._cycle:
+            self._cycle = cycle
         s = self.sensors
+        if self._ideal:
+            return PlantState(t, x, v, xh, vh, tau_h, event)
         if s.encoder_counts:
             q = 2.0 * math.pi / s.encoder_counts
             x = round(x / q) * q
