@@ -414,3 +414,36 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
         return {"api": "/api/status", "docs": "/docs", "telemetry": "/api/telemetry"}
 
     return app
+
+
+class ApiServerThread:
+    """uvicorn serving ``app`` in a background thread (tests, ``mipexo bench --live``).
+
+    ``mipexo serve`` runs uvicorn on the main thread instead (signals, Ctrl-C).
+    """
+
+    def __init__(self, app: FastAPI, *, host: str = "127.0.0.1", port: int = 8000) -> None:
+        import threading
+
+        import uvicorn
+
+        self.host, self.port = host, port
+        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on"))
+        self.thread = threading.Thread(target=self.server.run, name="mipexo-api", daemon=True)
+
+    def start(self, timeout: float = 10.0) -> "ApiServerThread":
+        self.thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.server.started:
+            if time.monotonic() > deadline or not self.thread.is_alive():
+                raise RuntimeError(f"API server did not start on {self.host}:{self.port}")
+            time.sleep(0.02)
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(5.0)

@@ -132,8 +132,10 @@ class ConsoleView:
                 opacity=opacity,
             )
             self.legs[name] = frame
-        s.add_label("/legs/pilot/label", "pilot (ghost)", position=(0.0, 0.0, -L - 0.03))
-        s.add_label("/legs/pred/label", "predicted", position=(0.0, 0.0, -L - 0.08))
+        cam = self.server.initial_camera
+        cam.position = (0.15, -1.3, -0.15)
+        cam.look_at = (0.0, 0.0, -0.3)
+        cam.up = (0.0, 0.0, 1.0)
         self.arrow = s.add_arrows(
             "/tau_h",
             points=np.array([[[0.0, 0.0, -0.3], [0.0, 0.0, -0.3]]], dtype=np.float32),
@@ -149,6 +151,7 @@ class ConsoleView:
         rt = self.rt
         gui.configure_theme(control_width="large", dark_mode=False)
         self.status_md = gui.add_markdown("starting ...")
+        gui.add_markdown("legs: <span style='color:#969696'>■ pilot (ghost)</span> · <span style='color:#1f77b4'>■ exoskeleton</span> · <span style='color:#ff7f0e'>■ predicted</span> · <span style='color:#d62728'>→ τ_h</span>")
         with gui.add_folder("Trial"):
             self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
             self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next trial")
