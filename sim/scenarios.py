@@ -39,35 +39,37 @@ class TickLog:
     """
 
     def __init__(self, capacity: int, plant: Plant | None = None) -> None:
-        self.data = np.full((len(SAMPLE_FIELDS), capacity), np.nan)
-        self.n = 0
+        self.capacity = capacity
+        self._rows: list[tuple] = []  # appending a tuple is ~4x cheaper than 15 numpy stores
+        self._data: np.ndarray | None = None
         self._truth_of = plant if hasattr(plant, "truth") else None
 
+    @property
+    def n(self) -> int:
+        return len(self._rows)
+
     def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
-        n = self.n
-        if n >= self.data.shape[1]:
+        rows = self._rows
+        if len(rows) >= self.capacity:
             return
-        d = self.data
         tr = self._truth_of.truth if self._truth_of is not None else state
-        d[0, n] = state.t
-        d[1, n] = tr.theta_h
-        d[2, n] = tr.dtheta_h
-        d[3, n] = tr.theta
-        d[4, n] = tr.dtheta
-        d[5, n] = pred.theta_hat
-        d[6, n] = pred.dtheta_hat
-        d[7, n] = tr.tau_h
-        d[8, n] = cmd.tau_hat_h
-        d[9, n] = cmd.tau_c
-        d[10, n] = cmd.tau
-        d[11, n] = pred.phi
-        d[12, n] = pred.authority
-        d[13, n] = state.gait_event
-        d[14, n] = fault
-        self.n = n + 1
+        rows.append(
+            (
+                state.t, tr.theta_h, tr.dtheta_h, tr.theta, tr.dtheta, pred.theta_hat, pred.dtheta_hat,
+                tr.tau_h, cmd.tau_hat_h, cmd.tau_c, cmd.tau, pred.phi, pred.authority, state.gait_event, fault,
+            )
+        )
+        self._data = None
+
+    @property
+    def data(self) -> np.ndarray:
+        """(len(SAMPLE_FIELDS), n) array of the ticks so far."""
+        if self._data is None or self._data.shape[1] != len(self._rows):
+            self._data = np.array(self._rows, dtype=float).reshape(-1, len(SAMPLE_FIELDS)).T
+        return self._data
 
     def column(self, name: str) -> np.ndarray:
-        return self.data[_COL[name], : self.n]
+        return self.data[_COL[name]]
 
     def columns(self) -> dict[str, np.ndarray]:
         return {k: self.column(k) for k in SAMPLE_FIELDS}

@@ -104,8 +104,8 @@ class DmpPredictor:
         self.dmp_params = dmp
         self.dt = dt
         self.learn_async = learn_async
-        cap = int(math.ceil(self.params.max_period / dt)) + 2
-        self._buf = np.zeros((7, cap))  # t, theta, dtheta, tau_h, theta_h, theta_hat, authority
+        self._cap = int(math.ceil(self.params.max_period / dt)) + 2
+        self._buf: list[tuple] = []  # per tick: t, theta, dtheta, tau_h, theta_h, theta_hat, authority
         self.cycles_learned = 0
         self.learn_seconds: list[float] = []
         self.reset()
@@ -122,7 +122,7 @@ class DmpPredictor:
             self.dmp.fit_cycle(nominal, period=p.nominal_period, passes=p.pretrain_passes)
         self._target = nominal  # what the DMP was last taught (phase grid)
         self._set_pattern(nominal, nominal * 0.0 + p.nominal_amplitude * np.cos(self._phase_grid) * (TWO_PI / p.nominal_period), change=0.0, resid=(0.0, 0.0))
-        self._n = 0
+        self._buf = []
         self._t_event = None
         self._authority = 1.0
         self._e_hat = 0.0
@@ -220,33 +220,24 @@ class DmpPredictor:
         return self._authority
 
     def _record(self, state: PlantState, th: float, authority: float) -> None:
-        n = self._n
-        b = self._buf
-        if n >= b.shape[1]:
-            return  # an over-long cycle is not learned from (see _on_gait_event)
-        b[0, n] = state.t
-        b[1, n] = state.theta
-        b[2, n] = state.dtheta
-        b[3, n] = state.tau_h
-        b[4, n] = state.theta_h
-        b[5, n] = th
-        b[6, n] = authority
-        self._n = n + 1
+        buf = self._buf
+        if len(buf) < self._cap:  # an over-long cycle is not learned from (see _on_gait_event)
+            buf.append((state.t, state.theta, state.dtheta, state.tau_h, state.theta_h, th, authority))
 
     # -- per gait cycle --------------------------------------------------------
     def _on_gait_event(self, t: float, gains: Gains) -> None:
         p = self.params
         t_prev, self._t_event = self._t_event, t
-        n = self._n
-        self._n = 0
+        buf, self._buf = self._buf, []
+        n = len(buf)
         if t_prev is None:
             return
         period = t - t_prev
-        if not (p.min_period <= period <= p.max_period) or n < 8 or n >= self._buf.shape[1]:
+        if not (p.min_period <= period <= p.max_period) or n < 8 or n >= self._cap:
             return  # not a believable gait cycle: keep the old model
         prev_period = self.osc.period
         self.osc.set_period(period)
-        data = self._buf[:, :n].copy()
+        data = np.array(buf, dtype=float).T
         if (
             p.mode == "ilc"
             and float(np.mean(data[6])) < 0.5
