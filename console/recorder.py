@@ -275,8 +275,8 @@ def salvage_rrd(path: str | os.PathLike) -> tuple[Path, int]:
         if end > n:
             break
         off = end
-        if kind == 0 and length == 0:  # end-of-stream marker
-            break
+        if kind == 0:  # end of stream (its payload is the footer; a fixed tail follows): complete
+            return p, 0
     if off >= n:
         return p, 0
     out = p.with_name(p.stem + ".salvaged.rrd")
