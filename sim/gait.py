@@ -188,19 +188,28 @@ class _Table:
         self.size = size
 
     def at(self, phi: float) -> tuple[float, float, float, float]:
-        """(hip, knee, d hip/d phi, d knee/d phi) at phase phi (any real)."""
+        """(hip, knee, d hip/d phi, d knee/d phi) at phase phi (any real).
+
+        Cubic Hermite between table points from the tabulated values and
+        slopes, so the returned slope is exactly the derivative of the returned
+        position (the pilot's velocity is consistent with its angle).
+        """
         x = (phi % TWO_PI) * self.scale
         i = int(x)
         if i >= self.size:
             i = self.size - 1
-        fr = x - i
-        h, k, dh, dk = self.hip, self.knee, self.dhip, self.dknee
-        return (
-            h[i] + fr * (h[i + 1] - h[i]),
-            k[i] + fr * (k[i + 1] - k[i]),
-            dh[i] + fr * (dh[i + 1] - dh[i]),
-            dk[i] + fr * (dk[i + 1] - dk[i]),
-        )
+        s = x - i
+        d = 1.0 / self.scale  # phase step
+        s2 = s * s
+        s3 = s2 * s
+        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+        g00, g10, g01, g11 = (6 * s2 - 6 * s) / d, 3 * s2 - 4 * s + 1, (6 * s - 6 * s2) / d, 3 * s2 - 2 * s
+        out = []
+        for y, m in ((self.hip, self.dhip), (self.knee, self.dknee)):
+            y0, y1, m0, m1 = y[i], y[i + 1], m[i], m[i + 1]
+            out.append((h00 * y0 + h10 * d * m0 + h01 * y1 + h11 * d * m1, g00 * y0 + g10 * m0 + g01 * y1 + g11 * m1))
+        (h, dh), (k, dk) = out
+        return h, k, dh, dk
 
 
 @dataclass
