@@ -99,19 +99,26 @@ def report(doc: dict) -> str:
             for a, b in zip(sac["cycles"], mip["cycles"]):
                 flag = "" if b["tau_h_peak"] <= 1.5 * a["tau_h_peak"] else "  <- MIP peak above 1.5x SAC"
                 lines.append(f"{'':40s} {a['start']:5.2f}  {a['rmse']:.2e} / {b['rmse']:.2e}   {a['tau_h_peak']:.2e} / {b['tau_h_peak']:.2e}{flag}")
-        if _ratio(sac["rmse"], mip["rmse"]) < paper_ratio:
+        whole, steady = _ratio(sac["rmse"], mip["rmse"]), _ratio(sac["rmse_steady"], mip["rmse_steady"])
+        if whole >= paper_ratio:
+            verdict = f"paper's {paper_ratio:.1f}x reached over the whole run ({whole:.2f}x)"
+        elif steady >= paper_ratio:
+            verdict = (
+                f"paper's {paper_ratio:.1f}x reached after learning ({steady:.1f}x), not over the whole run ({whole:.2f}x): "
+                "the first gait cycle runs on the pre-trained nominal, before anything is learned"
+            )
+        else:
+            verdict = (
+                f"paper's {paper_ratio:.1f}x NOT reached ({whole:.2f}x whole run, {steady:.2f}x steady): at each pattern switch "
+                "the gate hands the pilot back to SAC for the switch cycle and one clean cycle to learn from"
+            )
             notes.append(c["name"])
+        lines.append(f"{'':38s} {'verdict':10s} {verdict}")
         lines.append("")
     lines.append(
         "Absolute figures: with the paper's 0.3 x 0.03 x 0.03 m aluminium link SAC already tracks to ~3e-5 rad "
         "(J_e = J/alpha), so the paper's 0.015-0.295 'nMSE (rad)' cannot be reached from its stated parameters; compare ratios."
     )
-    if notes:
-        lines.append(
-            "Not reached (whole-run SAC/MIP below the paper's): " + "; ".join(notes) + ". The first gait cycle runs on the "
-            "pre-trained nominal (nothing learned yet) and bounds a 10-cycle ratio near 5-6; at a pattern switch the gate hands "
-            "the pilot back to SAC for a cycle or two while the new pattern is learned."
-        )
     lines.append(
         "MIP-paper (features [z, sqrt(E0)], learning the exoskeleton's own angle, as printed) replays the lagging exoskeleton and "
         "cannot represent a sine exactly (~1e-3 rad), so it does worse than SAC here (NOTES.md)."

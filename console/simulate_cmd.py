@@ -29,6 +29,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
     p.add_argument("--csv", required=True, metavar="PATH", help="per-tick CSV; PATH.json gets every parameter")
     p.add_argument("--rrd", metavar="PATH", help="also write a Rerun recording")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override any parameter, e.g. leg.J=0.05 gains.alpha=50 sensors.velocity_noise=0.01 predictor.gate=false "
+        "(sections: leg, sensors, gains, predictor, dmp, accel, limits); repeatable",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         from console.two_link_cmd import simulate_two_link
 
         return simulate_two_link(args)
-    from sim.scenarios import build_engine, metrics, run_trial
+    from sim.scenarios import build_engine, metrics, parse_overrides, run_trial
 
     if not (0.0 < args.duration <= 3600.0):
         print(f"error: --duration = {args.duration} is not allowed: must be in (0, 3600] s", file=sys.stderr)
@@ -45,13 +53,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --rate = {args.rate} is not allowed: must be in [200, 2000] Hz", file=sys.stderr)
         return 2
     try:
+        from backend.control import AccelParams, PredictorParams
+
+        base = {"predictor": PredictorParams(mode=args.predictor), "accel": AccelParams(source=args.accel)}
+        o = parse_overrides(args.set, base)
         engine = build_engine(
             controller=args.controller,
-            predictor=args.predictor,
-            accel=args.accel,
+            predictor=o["predictor"],
+            accel=o["accel"],
             pilot=args.pilot,
             model_error=args.model_error,
             dt=1.0 / args.rate,
+            leg=o.get("leg"),
+            sensors=o.get("sensors"),
+            gains=o.get("gains"),
+            limits=o.get("limits"),
+            dmp=o.get("dmp"),
         )
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -68,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     sidecar = {
         "command": "simulate",
         "controller": args.controller,
+        "overrides": list(args.set),
         "predictor": engine.predictor.params.to_dict(),
         "dmp": engine.predictor.dmp_params.to_dict(),
         "accel": engine.controller.accel_params.to_dict(),

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from backend.control import AccelParams, LegModel, MipController, PredictorParams, DmpPredictor
+from backend.control import AccelParams, DmpParams, DmpPredictor, LegModel, MipController, PredictorParams
 from backend.engine import Engine
 from backend.gains import Gains, GainStore
 from backend.params import ParameterError
@@ -26,7 +26,7 @@ from .leg import LegParams
 from .pilots import MultiPilot, SinePilot, make_pilot
 from .plant import SensorParams, SimPlant
 
-__all__ = ["build_engine", "TickLog", "run_trial", "metrics", "Condition", "TABLE1", "PAPER_TABLE1"]
+__all__ = ["build_engine", "parse_overrides", "OVERRIDABLE", "TickLog", "run_trial", "metrics", "Condition", "TABLE1", "PAPER_TABLE1"]
 
 _COL = {name: i for i, name in enumerate(SAMPLE_FIELDS)}
 
@@ -91,6 +91,7 @@ def build_engine(
     plant: Plant | None = None,
     sink=None,
     learn_async=None,
+    dmp: DmpParams | None = None,
 ) -> Engine:
     """An Engine for the 1-DOF leg.
 
@@ -115,9 +116,62 @@ def build_engine(
     pred_p = PredictorParams(mode=predictor) if isinstance(predictor, str) else predictor
     model = LegModel.with_error(leg.J, leg.B, leg.mgl, model_error)
     ctrl = MipController(model, mode=controller, accel=accel_p, dt=plant.dt, plant_J=leg.J, plant_B=leg.B)
-    pred = DmpPredictor(pred_p, dt=plant.dt, learn_async=learn_async)
+    pred = DmpPredictor(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
     safety = Safety(limits)
     return Engine(plant, ctrl, pred, gains=gains, safety=safety, sink=sink)
+
+
+OVERRIDABLE = {
+    "leg": LegParams,
+    "sensors": SensorParams,
+    "gains": Gains,
+    "predictor": PredictorParams,
+    "dmp": DmpParams,
+    "accel": AccelParams,
+    "limits": SafetyLimits,
+}
+
+
+def parse_overrides(items: list[str], base: dict | None = None) -> dict:
+    """``["leg.J=0.03", "gains.alpha=50", "predictor.gate=false"]`` -> {section: validated params}.
+
+    Values are parsed by the field's declared kind; unknown sections or fields and
+    out-of-range values raise ParameterError naming them.
+    """
+    from backend.params import spec
+
+    out = dict(base or {})
+    changes: dict[str, dict] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot:
+            raise ParameterError("--set", item, "SECTION.FIELD=VALUE, SECTION one of " + ", ".join(OVERRIDABLE))
+        if section not in OVERRIDABLE:
+            raise ParameterError(f"--set {section}", item, "a section among " + ", ".join(OVERRIDABLE))
+        fields = dict(spec(OVERRIDABLE[section]))
+        if name not in fields:
+            raise ParameterError(f"{OVERRIDABLE[section].__name__}.{name}", raw, "a known field: " + ", ".join(fields))
+        kind = fields[name]["kind"]
+        raw = raw.strip()
+        try:
+            if kind is bool:
+                if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError
+                value = raw.lower() in ("true", "1", "yes")
+            elif kind is int:
+                value = int(raw)
+            elif kind is float:
+                value = float(raw)
+            else:
+                value = raw
+        except ValueError:
+            raise ParameterError(f"{OVERRIDABLE[section].__name__}.{name}", raw, f"a {kind.__name__}") from None
+        changes.setdefault(section, {})[name] = value
+    for section, ch in changes.items():
+        current = out.get(section)
+        out[section] = current.replace(**ch) if current is not None else OVERRIDABLE[section](**ch)
+    return out
 
 
 def run_trial(engine: Engine, duration: float, progress: Callable[[int], None] | None = None) -> TickLog:

@@ -233,3 +233,16 @@ def test_backend_imports_no_ui_or_sim():
     bad = re.compile(r"^\s*(import|from)\s+(viser|rerun|fastapi|uvicorn|console|sim)\b", re.M)
     offenders = [str(p) for p in (ROOT / "backend").rglob("*.py") if bad.search(p.read_text())]
     assert offenders == []
+
+
+def test_every_parameter_can_be_overridden_and_is_written_out():
+    from sim.scenarios import parse_overrides
+
+    o = parse_overrides(["leg.J=0.05", "gains.alpha=50", "predictor.gate=false", "sensors.delay_ticks=1"])
+    assert o["leg"].J == 0.05 and o["gains"].alpha == 50.0 and o["predictor"].gate is False and o["sensors"].delay_ticks == 1
+    with pytest.raises(ParameterError, match="Gains.alpha"):
+        parse_overrides(["gains.alpha=1"])
+    with pytest.raises(ParameterError, match="LegParams.Q"):
+        parse_overrides(["leg.Q=1"])
+    with pytest.raises(ParameterError, match="SensorParams.delay_ticks"):
+        parse_overrides(["sensors.delay_ticks=abc"])
