@@ -246,3 +246,14 @@ def test_every_parameter_can_be_overridden_and_is_written_out():
         parse_overrides(["leg.Q=1"])
     with pytest.raises(ParameterError, match="SensorParams.delay_ticks"):
         parse_overrides(["sensors.delay_ticks=abc"])
+
+
+def test_gate_protects_the_pilot_even_when_learning_from_a_switch_cycle():
+    """Defence in depth: without the 'skip the switch cycle' rule the (distorted) learned
+    pattern must still never make the pilot push harder than under SAC."""
+    res = {}
+    for ctrl in ("sac", "mip"):
+        eng = build_engine(controller=ctrl, pilot="multi", predictor=PredictorParams(switch_period_change=1.0))
+        res[ctrl] = metrics(run_trial(eng, TABLE1[1].duration))["cycles"]
+    for a, b in zip(res["sac"], res["mip"]):
+        assert b["tau_h_peak"] <= 1.5 * a["tau_h_peak"], a["start"]

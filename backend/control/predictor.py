@@ -67,6 +67,8 @@ class PredictorParams(Validated):
     gate: bool = param(True, doc="ilc: gate the predictor's authority at pattern switches")
     gate_pos_floor: float = param(2e-4, lo=0.0, hi=1.0, unit="rad", doc="gate: smallest position tolerance")
     gate_vel_floor: float = param(4e-3, lo=0.0, hi=10.0, unit="rad/s", doc="gate: smallest velocity tolerance")
+    gate_pos_max: float = param(0.02, lo=0.0, hi=1.0, unit="rad", doc="gate: largest position tolerance")
+    gate_vel_max: float = param(0.2, lo=0.0, hi=10.0, unit="rad/s", doc="gate: largest velocity tolerance")
     gate_noise_k: float = param(6.0, lo=0.0, hi=100.0, doc="gate: tolerance = this many RMS residuals of the pilot about its own pattern")
     gate_change_k: float = param(0.0, lo=0.0, hi=10.0, doc="gate: plus this fraction of the largest cycle-to-cycle pattern change")
     gate_pred_k: float = param(4.0, lo=1.0, hi=100.0, doc="gate: prediction-vs-pilot tolerance as a multiple of the pilot-vs-pattern one")
@@ -146,8 +148,8 @@ class DmpPredictor:
         lead = self._target - pos
         self._pat_lead = wrap(lead)
         self._pat_dlead = wrap(_spectral_derivative(lead, vel_scale))
-        self._tol_pos = p.gate_pos_floor + p.gate_noise_k * resid[0] + p.gate_change_k * change
-        self._tol_vel = p.gate_vel_floor + p.gate_noise_k * resid[1] + p.gate_change_k * change * vel_scale
+        self._tol_pos = min(p.gate_pos_max, p.gate_pos_floor + p.gate_noise_k * resid[0] + p.gate_change_k * change)
+        self._tol_vel = min(p.gate_vel_max, p.gate_vel_floor + p.gate_noise_k * resid[1] + p.gate_change_k * change * vel_scale)
         # the DMP reproduces its target only to its fit error: the prediction check is looser
         self._tol_pred = p.gate_pred_k * self._tol_pos
         self._tol_dpred = p.gate_pred_vel + p.gate_pred_k * self._tol_vel
@@ -338,12 +340,19 @@ class _LearnJob:
         pspec[p.n_harmonics + 1 :] = 0.0
         pat = np.fft.irfft(pspec, M)
         pat_vel = np.fft.irfft(pspec * 1j * harm * omega, M)
-        res_pos = float(np.sqrt(np.mean((pattern - pat) ** 2)))
+        # noise of the pilot about its own pattern: robust (MAD), so that a seam or a
+        # distortion in one part of the cycle does not widen the gate's tolerance
+        res_pos = _robust_sigma(pattern - pat)
         dpat = np.gradient(pattern, self.grid) * omega
-        res_vel = float(np.sqrt(np.mean((dpat - pat_vel) ** 2)))
+        res_vel = _robust_sigma(dpat - pat_vel)
         change = float(np.max(np.abs(pat - self.prev_pattern)))
         gated = bool(np.mean(auth) < 0.5)
         return _LearnResult(self.dmp.w, target, pat, pat_vel, change, (res_pos, res_vel), time.perf_counter() - t_start, gated)
+
+
+def _robust_sigma(x: np.ndarray) -> float:
+    """Standard deviation estimated from the median absolute deviation."""
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
 def _lowpass(y: np.ndarray, n_harmonics: int) -> np.ndarray:
