@@ -328,7 +328,7 @@ class RigEmulator:
         g = self._faults.get("garbage")
         if g is not None and g.active(step):
             self._send_garbage(g.per_step)
-        self._emit("PilotState", {"ThighAngle": state.theta_h, "ThighVelocity": state.dtheta_h, "ShankAngle": math.nan})
+        self._emit("PilotState", {"ThighAngle": state.theta_h, "ThighVelocity": state.dtheta_h, "ShankAngle": math.nan, "CmdEcho": self._cmd[2]})
         gait = self._gait(state.t, state.gait_event)
         key = (gait["HeelStrike_L"], gait["ToeOff_L"], gait["Stance_L"], gait["StrideCount_L"])
         if step % self.config.gait_every == 0 or key != self._gait_prev:
@@ -339,8 +339,7 @@ class RigEmulator:
             if self._estop:
                 self._send_estop()
         status = STATUS_ESTOP if self._estop else 0
-        echo = self._cmd[2]
-        self._emit("JointState", {"Angle": state.theta, "Velocity": state.dtheta, "InteractionTorque": state.tau_h, "Status": status, "CmdEcho": echo})
+        self._emit("JointState", {"Angle": state.theta, "Velocity": state.dtheta, "InteractionTorque": state.tau_h, "Status": status})
 
     def _emit_heartbeat(self) -> None:
         if self._rig_fault or self._estop:
@@ -360,16 +359,16 @@ class RigEmulator:
         if f is not None and f.active(step):
             self.counters["suppressed"] += 1
             return
-        f = faults.get("drop")
-        if f is not None and f.active(step) and name in f.messages and (f.prob >= 1.0 or self._rng.random() < f.prob):
-            self.counters["suppressed"] += 1
-            return
         f = faults.get("freeze")
         if f is not None and f.active(step) and name in f.messages:
             alive = self._frozen.setdefault(name, self._tx_alive[name])
         else:
             self._frozen.pop(name, None)
             self._tx_alive[name] = alive = (self._tx_alive[name] + 1) & 0xF
+        f = faults.get("drop")  # lost on the wire: its counter value is gone too
+        if f is not None and f.active(step) and name in f.messages and (f.prob >= 1.0 or self._rng.random() < f.prob):
+            self.counters["suppressed"] += 1
+            return
         data = self.codec.encode(name, values, alive, sna_if_invalid=True)
         f = faults.get("corrupt")
         if f is not None and f.active(step) and name in f.messages:

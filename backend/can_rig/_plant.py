@@ -32,7 +32,7 @@ import numpy as np
 
 from ..params import ParameterError, Validated, param
 from ..plant import PlantFault
-from ..types import Command, PlantState
+from ..types import STATUS_BUS_ERROR, STATUS_ESTOP, STATUS_SENSOR_FAULT, STATUS_STALE, Command, PlantState
 from ._codec import FOREIGN_KINDS, REJECT_KINDS, AliveCheck, Codec, CodecError, load_dbc
 from ._log import CanLog
 
@@ -162,6 +162,8 @@ class CanPlant:
         self._rig_estop: tuple[bool, int] = (False, 0)
         self._bus_error: str | None = None
         self._seq = 0
+        self._cycle_stale = False
+        self._cycle_echo: int | None = None
         # control-thread state
         self._consumed_js = 0
         self._consumed_ps = 0
@@ -182,6 +184,8 @@ class CanPlant:
         self._rtt = np.zeros(self.config.rtt_samples)
         self._rtt_n = 0
         self._last_state: PlantState | None = None
+        self._in_fault = ""  # reason of the fault episode in progress ("" while healthy)
+        self._healthy = 1 << 30  # healthy reads since the last episode ended
 
     # -- Plant interface -------------------------------------------------------
     def start(self) -> None:
@@ -220,8 +224,9 @@ class CanPlant:
         """The newest valid rig state; raises PlantFault on any stale, corrupt or faulted condition."""
         c = self.config
         self._ticks += 1
-        if self._consumed_js == (self._js.seq if self._js is not None else 0) and c.rx_wait > 0 and self._missed < c.watchdog_periods:
-            deadline = time.perf_counter() + c.rx_wait
+        if self._consumed_js == (self._js.seq if self._js is not None else 0) and c.rx_wait > 0:
+            # once the watchdog has tripped, wait at most one period: a silent rig must not stall the loop
+            deadline = time.perf_counter() + (c.rx_wait if self._missed < c.watchdog_periods else min(c.rx_wait, self.dt))
             with self._cond:
                 while self._js is None or self._js.seq == self._consumed_js:
                     left = deadline - time.perf_counter()
@@ -233,17 +238,17 @@ class CanPlant:
         err = self._bus_error
         if err is not None:
             self._bus_error = None
-            raise self._fault(f"can_bus_error: {err}")
+            return self._problem(t, f"can_bus_error: {err}", STATUS_BUS_ERROR)
         active, source = self._rig_estop
         if active:
-            raise self._fault(f"can_estop: e-stop frame from the rig (source {source})")
+            return self._problem(t, f"can_estop: e-stop frame from the rig (source {source})", STATUS_ESTOP)
         if hb is not None and hb[1] == HOST_STATE["fault"]:
-            raise self._fault(f"can_rig_fault: rig reports fault code {hb[2]}")
+            return self._problem(t, f"can_rig_fault: rig reports fault code {hb[2]}", STATUS_SENSOR_FAULT)
         rej = self._rejects
         self._rej_window.append(rej - self._rej_seen)
         self._rej_seen = rej
         if c.reject_limit and sum(self._rej_window) >= c.reject_limit:
-            raise self._fault(f"can_integrity: {sum(self._rej_window)} frames rejected within {c.watchdog_periods} periods (last: {self._last_reject})")
+            return self._problem(t, f"can_integrity: {sum(self._rej_window)} frames rejected within {c.watchdog_periods} periods (last: {self._last_reject})", STATUS_BUS_ERROR)
         # watchdogs
         if js is not None and js.seq != self._consumed_js:
             self._consumed_js = js.seq
@@ -253,7 +258,7 @@ class CanPlant:
             self.max_missed = max(self.max_missed, self._missed)
             if self._missed >= c.watchdog_periods:
                 why = f" (last rejected: {self._last_reject})" if self._last_reject else ""
-                raise self._fault(f"can_watchdog: no valid JointState for {self._missed} periods{why}")
+                return self._problem(t, f"can_watchdog: no valid JointState for {self._missed} periods{why}", STATUS_STALE)
         if c.pilot_watchdog_periods:
             if pilot is not None and pilot[0] != self._consumed_ps:
                 self._consumed_ps = pilot[0]
@@ -261,7 +266,7 @@ class CanPlant:
             else:
                 self._missed_pilot += 1
                 if self._missed_pilot >= c.pilot_watchdog_periods:
-                    raise self._fault(f"can_watchdog: no valid PilotState for {self._missed_pilot} periods")
+                    return self._problem(t, f"can_watchdog: no valid PilotState for {self._missed_pilot} periods", STATUS_STALE)
         if c.heartbeat_timeout_periods:
             if hb is not None and hb[0] != self._consumed_hb:
                 self._consumed_hb = hb[0]
@@ -269,7 +274,7 @@ class CanPlant:
             else:
                 self._hb_age += 1
                 if self._hb_age >= c.heartbeat_timeout_periods:
-                    raise self._fault(f"can_heartbeat_lost: no valid RigHeartbeat for {self._hb_age} periods")
+                    return self._problem(t, f"can_heartbeat_lost: no valid RigHeartbeat for {self._hb_age} periods", STATUS_STALE)
         # the state
         event, stance = 0, False
         if gait is not None:
@@ -282,7 +287,27 @@ class CanPlant:
         th_h, dth_h = (pilot[1], pilot[2]) if pilot is not None else (math.nan, math.nan)
         state = PlantState(t=t, theta=js.angle, dtheta=js.velocity, theta_h=th_h, dtheta_h=dth_h, tau_h=js.tau_h, gait_event=event, stance=stance, status=js.status)
         self._last_state = state
+        if self._in_fault:
+            self._in_fault = ""
+            self._healthy = 0
+        self._healthy += 1
         return state
+
+    def _problem(self, t: float, reason: str, status: int) -> PlantState:
+        """Raise PlantFault once per episode; while it lasts, return the held state flagged with ``status``.
+
+        The engine latches the first PlantFault and publishes nothing on that
+        tick; the flagged states after it keep the recording going (and trip
+        Safety's plant_status check should anyone reset while the cause lasts).
+        """
+        if not self._in_fault:
+            self._in_fault = reason
+            if self._healthy >= self.config.watchdog_periods:  # a new episode, not a flicker of the last one
+                raise self._fault(reason)
+        last = self._last_state
+        if last is None:
+            return PlantState(t=t, theta=math.nan, dtheta=math.nan, status=status)
+        return PlantState(t=t, theta=last.theta, dtheta=last.dtheta, theta_h=last.theta_h, dtheta_h=last.dtheta_h, tau_h=last.tau_h, gait_event=0, stance=last.stance, status=last.status | status)
 
     def write(self, cmd: Command) -> None:
         """Send one TorqueCommand (and every ``heartbeat_every`` ticks a HostHeartbeat).
@@ -463,19 +488,35 @@ class CanPlant:
         if kind is not None:
             self._reject(kind)
             return
+        if fid == self._id_ps:
+            # PilotState opens the rig cycle and dates it: CmdEcho = the last command the rig applied
+            echo = int(values["CmdEcho"])
+            if self._tx_count and ((self._tx_alive - echo) & 0xF) > self.config.max_age:
+                self._cycle_stale = True
+                self._reject("stale")
+                return
+            self._cycle_stale = False
+            self._cycle_echo = echo
+            counters["lost_frames"] += lost
+            counters["valid"] += 1
+            self._seq += 1
+            self._pilot = (self._seq, values["ThighAngle"], values["ThighVelocity"])
+            return
         if fid == self._id_js:
-            if self._tx_count and ((self._tx_alive - int(values["CmdEcho"])) & 0xF) > self.config.max_age:
+            if self._cycle_stale:  # closes a cycle whose PilotState was stale
+                self._cycle_stale = False
                 self._reject("stale")
                 return
             counters["lost_frames"] += lost
             counters["valid"] += 1
-            echo = int(values["CmdEcho"])
-            sent = self._sent_at[echo]
-            if sent:
-                self._sent_at[echo] = 0.0
-                if self._rtt.size:
-                    self._rtt[self._rtt_n % self._rtt.size] = time.perf_counter() - sent
-                    self._rtt_n += 1
+            echo, self._cycle_echo = self._cycle_echo, None
+            if echo is not None:
+                sent = self._sent_at[echo]
+                if sent:
+                    self._sent_at[echo] = 0.0
+                    if self._rtt.size:
+                        self._rtt[self._rtt_n % self._rtt.size] = time.perf_counter() - sent
+                        self._rtt_n += 1
             self._seq += 1
             js = _Joint(self._seq, values["Angle"], values["Velocity"], values["InteractionTorque"], int(values["Status"]))
             with self._cond:
@@ -485,9 +526,7 @@ class CanPlant:
         counters["lost_frames"] += lost
         counters["valid"] += 1
         self._seq += 1
-        if fid == self._id_ps:
-            self._pilot = (self._seq, values["ThighAngle"], values["ThighVelocity"])
-        elif fid == self._id_gait:
+        if fid == self._id_gait:
             self._gait = (int(values["StrideCount_L"]), int(values["HeelStrike_L"]), bool(values["Stance_L"]))
         elif fid == self._id_hb:
             self._rig_hb = (self._seq, int(values["State"]), int(values["FaultCode"]))
