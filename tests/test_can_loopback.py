@@ -1,0 +1,77 @@
+"""The loopback transport: ``mipexo rig-emulator`` as its own process, python-can-remote on 127.0.0.1."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+
+import pytest
+
+from backend.can_rig import CanPlant
+from backend.params import ParameterError
+from sim.scenarios import build_engine
+
+
+def _spawn(*extra: str):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "console.cli", "rig-emulator", "--port", "0", "--duration", "60", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        m = re.search(r"(ws://127\.0\.0\.1:\d+/)", line)
+        if m:
+            return proc, m.group(1)
+        if not line and proc.poll() is not None:
+            break
+    proc.kill()
+    pytest.fail("rig-emulator did not start: " + (proc.stdout.read() or ""))
+
+
+def _stop(proc) -> str:
+    proc.terminate()
+    out, _ = proc.communicate(timeout=10)
+    return out
+
+
+def test_closed_loop_and_a_scheduled_fault_across_processes():
+    proc, url = _spawn("--fault", "silent@0.5+0.2")
+    try:
+        plant = CanPlant(interface="remote", channel=url, rx_wait=0.2)
+        zero_from = None
+        rows = []
+        eng = build_engine(controller="mip", plant=plant, sink=lambda s, p, c, f: rows.append((s.t, c.enable)))
+        eng.start()
+        for k in range(800):
+            eng.tick()
+            if zero_from is None and eng.safety.fault is not None:
+                zero_from = k
+        eng.stop()
+    finally:
+        out = _stop(proc)
+    assert eng.exceptions == 0
+    assert eng.safety.fault_detail.startswith("can_watchdog"), eng.safety.fault_detail
+    assert 500 <= zero_from <= 504, zero_from  # silent from step 500: zero torque by the 5th period
+    assert all(en for t, en in rows if t < 0.5)
+    rtt = plant.rtt_stats()
+    assert rtt["n"] > 400 and rtt["p50_ms"] < 5.0
+    assert "rig emulator stopped" in out
+
+
+def test_the_emulator_refuses_non_loopback_addresses():
+    from sim.rig_emulator import RemoteBridge
+
+    with pytest.raises(ParameterError, match="loopback"):
+        RemoteBridge("0.0.0.0", 0)
+    r = subprocess.run([sys.executable, "-m", "console.cli", "rig-emulator", "--host", "192.0.2.1", "--port", "0", "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "loopback" in r.stderr
+
+
+def test_bad_fault_spec_is_refused():
+    r = subprocess.run([sys.executable, "-m", "console.cli", "rig-emulator", "--port", "0", "--fault", "explode@1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--fault" in r.stderr
