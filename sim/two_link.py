@@ -549,7 +549,8 @@ def two_link_urdf(p: TwoLinkParams | None = None) -> str:
 
 
 def leg_1dof_urdf(leg=None, width: float = 0.03) -> str:
-    """URDF of the 1-DOF leg of eq. 8 (sim.leg.LegParams): one bar about one end, axis -y.
+    """URDF of the 1-DOF leg of eq. 8 (sim.leg.LegParams): one bar about one end, axis +y
+    (the rotation the console's 1-DOF view draws for positive theta).
 
     The inertia about the centre of mass is J - m l^2 across the bar.
     """
@@ -565,7 +566,7 @@ def leg_1dof_urdf(leg=None, width: float = 0.03) -> str:
     <parent link="base"/>
     <child link="link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="0 -1 0"/>
+    <axis xyz="0 1 0"/>
     <limit lower="-2.5" upper="2.5" effort="50" velocity="20"/>
     <dynamics damping="{leg.B:.9g}" friction="0"/>
   </joint>

@@ -6,7 +6,7 @@
     <parent link="base"/>
     <child link="link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="0 -1 0"/>
+    <axis xyz="0 1 0"/>
     <limit lower="-2.5" upper="2.5" effort="50" velocity="20"/>
     <dynamics damping="0.05" friction="0"/>
   </joint>
