@@ -201,6 +201,8 @@ class Runtime:
         self._gain_seq = 0
         self._gain_pending: collections.deque[tuple[int, float]] = collections.deque()
         self.gain_latencies: collections.deque[float] = collections.deque(maxlen=10000)
+        self.gain_log: collections.deque[tuple[int, float, float]] = collections.deque(maxlen=10000)
+        """(gain sequence number, console time it was sent, engine time of the first tick using it), CLOCK_MONOTONIC."""
         self._status: dict[str, float] = {}
         self._fault_code = 0
         self._stop = threading.Event()
@@ -413,6 +415,7 @@ class Runtime:
                 "rate": self.rate,
                 "recording": None,
             }
+            self._gain_pending.clear()  # the trial starts with the current gains applied
             if self.record:  # before the first tick, so that the recording has every tick
                 self._open_recorder()
             try:
@@ -679,7 +682,9 @@ class Runtime:
         while pend and pend[0][0] <= top:
             seq, t_sent = pend.popleft()
             i = int(np.argmax(seqs >= seq))
-            self.gain_latencies.append(float(recs["mono"][i]) - t_sent)
+            t_applied = float(recs["mono"][i])
+            self.gain_latencies.append(t_applied - t_sent)
+            self.gain_log.append((seq, t_sent, t_applied))
 
     def _read_status(self) -> None:
         if self.status_block is None:

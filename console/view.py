@@ -117,6 +117,9 @@ class ConsoleView:
     def _build_scene(self) -> None:
         s = self.server.scene
         s.set_up_direction("+z")
+        # cheap to render: a browser without a GPU (software WebGL) redraws on every update
+        s.configure_default_lights(enabled=True, cast_shadow=False)
+        s.configure_environment_map(hdri=None)
         s.add_grid("/grid", width=2.0, height=2.0, plane="xz", position=(0.0, 0.05, -0.5), cell_size=0.1)
         s.add_icosphere("/hip", radius=0.03, color=(60, 60, 60))
         L = 0.43 if self.rt.preset == "rig_like" else 0.3
@@ -130,6 +133,8 @@ class ConsoleView:
                 dimensions=(width, width, L),
                 position=(0.0, 0.0, -L / 2),
                 opacity=opacity,
+                cast_shadow=False,
+                receive_shadow=False,
             )
             self.legs[name] = frame
         cam = self.server.initial_camera

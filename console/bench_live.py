@@ -1,0 +1,286 @@
+"""``mipexo bench --live``: the live engine with the whole console and one headless browser attached.
+
+What runs: the engine process at ``--rate`` (default 1 kHz) on the rig-like
+simulated plant with MIP, the console (runtime, recorder writing the .rrd,
+viser view, FastAPI on uvicorn), one headless Chromium showing the viser page,
+and one WebSocket client on ``/api/telemetry`` (50 Hz).  Every
+``slider_every`` seconds the browser moves the k_s slider (keyboard on the
+slider thumb).
+
+What it measures (all clocks CLOCK_MONOTONIC on one host):
+
+* achieved rate: engine ticks of the trial / wall time of the trial;
+* period error (wake-up lateness) p50 / p99 / p99.9 / max, overruns and
+  skipped deadlines, from the engine's own histogram;
+* slider -> engine: key press on the slider thumb in the page (``Date.now()``
+  at the dispatch) -> first engine tick that uses the new gain (the slider's
+  handler, viser's websocket, the GUI callback, the gain store, the command
+  pipe, the control thread); also the console-only part (store -> engine
+  tick) and, separately, how long Playwright's own call into the page took;
+* engine -> WebSocket: tick written into the ring -> JSON message received
+  by the client;
+* recording coverage: ticks in the .rrd / engine ticks, and ticks lost.
+
+Used by the lead's ``console.bench_cmd`` through :func:`run_live`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import shutil
+import socket
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from backend.realtime import percentile_from_hist
+
+__all__ = ["run_live", "format_live", "CHROMIUM_ARGS"]
+
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+# A key press on the k_s slider thumb, dispatched inside the page (through the slider's own
+# React handler and viser's websocket); returns the page's Date.now() at the press.
+_PRESS_JS = """([sid, key]) => {
+  const th = document.querySelector(`[id='${sid}'] [role=slider]`);
+  th.focus();
+  const t = Date.now();
+  th.dispatchEvent(new KeyboardEvent('keydown', {key, code: key, bubbles: true}));
+  th.dispatchEvent(new KeyboardEvent('keyup', {key, code: key, bubbles: true}));
+  return t;
+}"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pct(x, q) -> float | None:
+    return float(np.percentile(np.asarray(x), q)) if len(x) else None
+
+
+class _WsClient:
+    """A WebSocket client in its own thread; records engine -> client latency per sample."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.latencies: list[float] = []
+        self.samples = 0
+        self.events = 0
+        self._stop = threading.Event()
+        self.error = ""
+        self.thread = threading.Thread(target=self._run, name="bench-ws", daemon=True)
+
+    def start(self) -> "_WsClient":
+        self.thread.start()
+        return self
+
+    def _run(self) -> None:
+        try:
+            asyncio.run(self._main())
+        except Exception as exc:  # reported in the result
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    async def _main(self) -> None:
+        import websockets
+
+        async with websockets.connect(self.url, max_size=None) as ws:
+            while not self._stop.is_set():
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), timeout=0.5)
+                except asyncio.TimeoutError:
+                    continue
+                now = time.monotonic()
+                m = json.loads(raw)
+                if m.get("type") == "sample":
+                    self.samples += 1
+                    self.latencies.append(now - m["mono"])
+                elif m.get("type") == "event":
+                    self.events += 1
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(3.0)
+
+
+def run_live(args) -> dict:
+    """Run the live benchmark; returns the measurements as a dict (see the module docstring).
+
+    ``args`` needs ``duration`` (s; default 60) and ``json`` (unused here: the
+    caller prints); optional ``rate`` (Hz), ``chromium`` (path), ``slider_every`` (s),
+    ``recordings`` (directory; default a temporary one, removed afterwards).
+    """
+    from playwright.sync_api import sync_playwright
+
+    from .api import ApiServerThread, create_app
+    from .runtime import Runtime
+    from .view import ConsoleView
+
+    duration = float(getattr(args, "duration", None) or 60.0)
+    rate = float(getattr(args, "rate", None) or 1000.0)
+    chromium = getattr(args, "chromium", None) or os.environ.get("MIPEXO_CHROMIUM", "/usr/bin/chromium")
+    slider_every = float(getattr(args, "slider_every", None) or 0.5)
+    rec_dir = getattr(args, "recordings", None)
+    tmp = None
+    if not rec_dir:
+        tmp = tempfile.mkdtemp(prefix="mipexo-bench-")
+        rec_dir = tmp
+    profile = tempfile.mkdtemp(prefix="mipexo-chromium-")
+    out: dict = {"duration_s": duration, "rate_set_hz": rate, "host_cpus": os.cpu_count()}
+    rt = Runtime(recordings=rec_dir, rate=rate).start()
+    view = api = ws = None
+    try:
+        view = ConsoleView(rt, port=_free_port()).start()
+        api = ApiServerThread(create_app(rt), port=_free_port()).start()
+        out["realtime"] = {"policy": rt.engine_info.get("rt"), "detail": rt.engine_info.get("rt_detail")}
+        with sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
+            page = ctx.new_page()
+            t0 = time.monotonic()
+            page.goto(view.url)
+            label = page.locator("label", has_text="k_s (N·m/rad)").first
+            label.wait_for(timeout=60_000)
+            out["browser_load_s"] = time.monotonic() - t0
+            sid = label.get_attribute("for")
+            ws = _WsClient(f"ws://127.0.0.1:{api.port}/api/telemetry?rate=50").start()
+            time.sleep(1.0)  # page settled, WS connected
+            trial = rt.start_trial(controller="mip", source="bench")
+            t_start = time.monotonic()
+            offset = time.time() - time.monotonic()  # epoch - CLOCK_MONOTONIC, to compare with the page's Date.now()
+            presses: list[tuple[float, int]] = []  # (press time, monotonic; gain_log length before)
+            cdp_rtt: list[float] = []
+            k = 0
+            next_press = t_start + slider_every
+            while time.monotonic() - t_start < duration:
+                now = time.monotonic()
+                if now >= next_press:
+                    n_before = len(rt.gain_log)
+                    key = "ArrowRight" if (k // 5) % 2 == 0 else "ArrowLeft"
+                    t_call = time.monotonic()
+                    t_page = page.evaluate(_PRESS_JS, [sid, key]) / 1e3 - offset
+                    cdp_rtt.append(time.monotonic() - t_call)
+                    presses.append((t_page, n_before))
+                    k += 1
+                    next_press += slider_every
+                time.sleep(0.01)
+            t_end = time.monotonic()
+            stats = rt.client.call("stats", timeout=5.0)
+            done = rt.stop_trial(source="bench")
+            time.sleep(0.3)
+            ws.stop()
+            ctx.close()
+        # -- results ---------------------------------------------------------------
+        hist = np.asarray(stats["hist"])
+        ticks = int(done["ticks"] or 0)
+        out["trial"] = trial["id"]
+        out["ticks"] = ticks
+        out["achieved_rate_hz"] = ticks / (t_end - t_start + 1e-9) if ticks else 0.0
+        out["engine_rate_hz"] = stats["rate_achieved"]
+        out["period_error_us"] = {
+            "p50": percentile_from_hist(hist, 50) * 1e6,
+            "p99": percentile_from_hist(hist, 99) * 1e6,
+            "p999": percentile_from_hist(hist, 99.9) * 1e6,
+            "max": stats["max_s"] * 1e6,
+            "count": int(stats["count"]),
+        }
+        out["overruns"] = int(stats["overruns"])
+        out["skipped"] = int(stats["skipped"])
+        log = list(rt.gain_log)
+        full = []
+        for t_press, n_before in presses:
+            later = [e for e in log[n_before:] if e[1] >= t_press - 0.002]  # page clock: 1 ms resolution
+            if later:
+                full.append(later[0][2] - t_press)
+        console_part = [e[2] - e[1] for e in log]
+        out["slider_to_engine_ms"] = {
+            "presses": len(presses),
+            "measured": len(full),
+            "p50": _pct(full, 50) and _pct(full, 50) * 1e3,
+            "p99": _pct(full, 99) and _pct(full, 99) * 1e3,
+            "max": (max(full) * 1e3) if full else None,
+            "console_only_p50": _pct(console_part, 50) and _pct(console_part, 50) * 1e3,
+            "console_only_p99": _pct(console_part, 99) and _pct(console_part, 99) * 1e3,
+            "playwright_call_p50": _pct(cdp_rtt, 50) and _pct(cdp_rtt, 50) * 1e3,
+            "playwright_call_p99": _pct(cdp_rtt, 99) and _pct(cdp_rtt, 99) * 1e3,
+        }
+        lat = ws.latencies
+        out["engine_to_websocket_ms"] = {
+            "samples": len(lat),
+            "rate_hz": len(lat) / (t_end - t_start + 1.3),
+            "p50": _pct(lat, 50) and _pct(lat, 50) * 1e3,
+            "p99": _pct(lat, 99) and _pct(lat, 99) * 1e3,
+            "max": (max(lat) * 1e3) if lat else None,
+            "error": ws.error or None,
+        }
+        summ = done.get("recording_summary") or {}
+        out["recording"] = {
+            "ticks_kept": summ.get("ticks_kept"),
+            "ticks_lost": summ.get("ticks_lost"),
+            "coverage": (summ.get("ticks_kept") or 0) / ticks if ticks else None,
+            "bytes": Path(summ["file"]).stat().st_size if summ.get("file") else None,
+        }
+        out["ring_lost"] = rt.reader.lost
+        out["view_frames"] = view.frames
+        out["learn_ms"] = [round(x * 1e3, 2) for x in stats.get("learn_seconds", [])][:5]
+        g = {
+            "rate>=995Hz": out["achieved_rate_hz"] >= 995.0 * rate / 1000.0,
+            "p99<=200us": out["period_error_us"]["p99"] <= 200.0,
+            "slider_p99<=50ms": (out["slider_to_engine_ms"]["p99"] or 1e9) <= 50.0,
+            "ws_p99<=50ms": (out["engine_to_websocket_ms"]["p99"] or 1e9) <= 50.0,
+        }
+        out["goals"] = g
+        return out
+    finally:
+        if ws is not None:
+            ws.stop()
+        if api is not None:
+            api.stop()
+        if view is not None:
+            view.close()
+        rt.close()
+        shutil.rmtree(profile, ignore_errors=True)
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def format_live(r: dict) -> str:
+    """A human-readable summary of :func:`run_live`'s result."""
+    pe, s2e, e2w, rec = r["period_error_us"], r["slider_to_engine_ms"], r["engine_to_websocket_ms"], r["recording"]
+    f = lambda v, spec=".2f": "n/a" if v is None else format(v, spec)  # noqa: E731
+    lines = [
+        f"live bench: {r['duration_s']:g} s, {r['rate_set_hz']:g} Hz set, {r['realtime']['policy']} ({r['realtime']['detail']}), {r['host_cpus']} CPUs, console + 1 headless Chromium + 1 WebSocket client",
+        f"  achieved rate      {r['achieved_rate_hz']:.1f} Hz ({r['ticks']} ticks)",
+        f"  period error       p50 {pe['p50']:.0f} µs, p99 {pe['p99']:.0f} µs, p99.9 {pe['p999']:.0f} µs, max {pe['max']:.0f} µs",
+        f"  overruns           {r['overruns']} (skipped deadlines {r['skipped']})",
+        f"  slider -> engine   p50 {f(s2e['p50'])} ms, p99 {f(s2e['p99'])} ms, max {f(s2e['max'])} ms ({s2e['measured']}/{s2e['presses']} presses); console part p99 {f(s2e['console_only_p99'])} ms; Playwright call p99 {f(s2e['playwright_call_p99'])} ms",
+        f"  engine -> WS       p50 {f(e2w['p50'])} ms, p99 {f(e2w['p99'])} ms, max {f(e2w['max'])} ms ({e2w['samples']} samples, {e2w['rate_hz']:.1f} Hz)",
+        f"  recording          {rec['ticks_kept']} ticks kept, {rec['ticks_lost']} lost, coverage {f(rec['coverage'], '.4%')}",
+        "  goals              " + ", ".join(f"{k} {'ok' if v else 'MISSED'}" for k, v in r["goals"].items()),
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m console.bench_live [duration]
+    import sys
+    from types import SimpleNamespace
+
+    res = run_live(SimpleNamespace(duration=float(sys.argv[1]) if len(sys.argv) > 1 else 60.0, json=None))
+    print(format_live(res))
+    print(json.dumps(res, indent=1, default=str))
