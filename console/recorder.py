@@ -95,6 +95,7 @@ class TrialRecorder:
         self.last_t = 0.0
         self.closed = False
         self.flushes = 0
+        self.leg_length = float(leg_length)
         self._log_static(meta, leg_length)
 
     # -- static content ------------------------------------------------------
@@ -167,11 +168,12 @@ class TrialRecorder:
             legs = ENTITY["legs"]
             for name, field in (("pilot", "theta_h"), ("exo", "theta"), ("pred", "theta_hat")):
                 rec.send_columns(f"{legs}/{name}", indexes=didx, columns=rr.Transform3D.columns(quaternion=_quat_about_y(d[field])))
-            # arrow at the exoskeleton's shank, tangential, length 0.02 m per N·m
-            L = 0.3
+            # arrow at the exoskeleton's link, along +theta, length 0.02 m per N·m
+            # (a rotation by +theta about +y takes (0, 0, -r) to (-r sin, 0, -r cos))
+            r = 0.7 * self.leg_length
             th = np.nan_to_num(d["theta"])
-            origins = np.stack([L * np.sin(th), np.zeros_like(th), -L * np.cos(th)], axis=1)
-            tang = np.stack([np.cos(th), np.zeros_like(th), np.sin(th)], axis=1)
+            origins = np.stack([-r * np.sin(th), np.zeros_like(th), -r * np.cos(th)], axis=1)
+            tang = np.stack([-np.cos(th), np.zeros_like(th), np.sin(th)], axis=1)
             vec = tang * (0.02 * np.nan_to_num(d["tau_h"]))[:, None]
             rec.send_columns(f"{legs}/tau_h", indexes=didx, columns=rr.Arrows3D.columns(origins=origins, vectors=vec, colors=np.tile([214, 39, 40, 255], (len(d), 1))))
 

@@ -459,7 +459,12 @@ class Runtime:
             k += 1
             stem = f"{t['id']}-part{k}"
         path = self.recordings / f"{stem}.rrd"
-        rec = TrialRecorder(path, trial_id=stem, meta=self._trial_meta(), dt=self.dt)
+        leg_length = 0.43
+        if self.plant == "sim":
+            from sim.rig_like import preset as _preset
+
+            leg_length = _preset(self.preset)[0].length
+        rec = TrialRecorder(path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length)
         rec.log_initial_gains({**self.gains.current.to_dict(), **self.sim.current.to_dict()}, t=self._latest_t())
         self._rec_trial = t["number"]
         self._recorder = rec

@@ -53,7 +53,7 @@ LABELS = {
 def _slider_range(md: dict) -> tuple[float, float, float]:
     lo, hi = float(md["lo"]), float(md["hi"])
     span = hi - lo
-    step = 10 ** math.floor(math.log10(span / 1000.0)) if span > 0 else 1.0
+    step = 10 ** round(math.log10(span / 1000.0)) if span > 0 else 1.0
     if md.get("lo_open"):
         lo += step
     if md.get("hi_open"):
@@ -122,7 +122,11 @@ class ConsoleView:
         s.configure_environment_map(hdri=None)
         s.add_grid("/grid", width=2.0, height=2.0, plane="xz", position=(0.0, 0.05, -0.5), cell_size=0.1)
         s.add_icosphere("/hip", radius=0.03, color=(60, 60, 60))
-        L = 0.43 if self.rt.preset == "rig_like" else 0.3
+        L = 0.43
+        if self.rt.plant == "sim":
+            from sim.rig_like import preset
+
+            L = preset(self.rt.preset)[0].length
         self.leg_length = L
         self.legs = {}
         for name, opacity, width, dy in (("pilot", 0.35, 0.05, 0.04), ("exo", None, 0.04, 0.0), ("pred", 0.45, 0.03, -0.04)):
@@ -307,8 +311,10 @@ class ConsoleView:
             L = self.leg_length
             th = float(r["theta"])
             tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
-            p0 = np.array([0.3 * L / 0.43 * math.sin(th), 0.0, -0.3 * L / 0.43 * math.cos(th)], dtype=np.float32)
-            tangent = np.array([math.cos(th), 0.0, math.sin(th)], dtype=np.float32)
+            # a rotation by +theta about +y takes the hanging leg (0, 0, -L) to (-L sin, 0, -L cos)
+            r = 0.7 * L
+            p0 = np.array([-r * math.sin(th), 0.0, -r * math.cos(th)], dtype=np.float32)
+            tangent = np.array([-math.cos(th), 0.0, math.sin(th)], dtype=np.float32)  # direction of +theta
             with self.server.atomic():
                 self.legs["pilot"].wxyz = _quat_y(float(r["theta_h"]))
                 self.legs["exo"].wxyz = _quat_y(th)

@@ -1,0 +1,94 @@
+"""``mipexo replay FILE.rrd``: open a trial recording in the Rerun viewer (``--web``: Rerun's web viewer on 127.0.0.1).
+
+The ``rerun`` command is a wrapper that spawns the real viewer binary, so it
+runs in its own process group and the whole group is stopped on exit (a
+served file keeps a core busy even while nobody watches).  A recording whose
+console was killed mid-write is salvaged first (complete frames only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run", "viewer_command"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE.rrd", help="a trial recording")
+    p.add_argument("--web", action="store_true", help="serve Rerun's web viewer instead of opening the native one")
+    p.add_argument("--bind", default="127.0.0.1", help="address of the web viewer and its gRPC server (default 127.0.0.1)")
+    p.add_argument("--web-port", type=int, default=9090, help="HTTP port of the web viewer (default 9090)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="gRPC port that serves the recording to the web viewer (default 9876)")
+    p.add_argument("--open", action="store_true", help="with --web: also open a local browser")
+    p.add_argument("--duration", type=float, default=None, help="stop serving after this many seconds (default: until Ctrl-C)")
+
+
+def viewer_command(path: str, *, web: bool, bind: str = "127.0.0.1", web_port: int = 9090, grpc_port: int = 9876) -> list[str]:
+    """The ``rerun`` command line for ``path``."""
+    exe = shutil.which("rerun") or "rerun"
+    if not web:
+        return [exe, path]
+    return [exe, "--web-viewer", "--bind", bind, "--web-viewer-port", str(web_port), "--port", str(grpc_port), path]
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(3.0)
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(2.0)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .recorder import salvage_rrd
+
+    path = Path(args.file)
+    if not path.is_file():
+        print(f"mipexo replay: no such file: {path}", file=sys.stderr)
+        return 2
+    try:
+        readable, cut = salvage_rrd(path)
+    except ValueError as exc:
+        print(f"mipexo replay: {exc}", file=sys.stderr)
+        return 2
+    if cut:
+        print(f"{path} ends in an incomplete frame ({cut} bytes, the console stopped mid-write); replaying {readable}")
+    cmd = viewer_command(str(readable), web=args.web, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port)
+    env = dict(os.environ)
+    if args.web and not args.open:
+        env["BROWSER"] = "true"  # the viewer would open a browser otherwise
+    try:
+        proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+    except FileNotFoundError:
+        print("mipexo replay: the `rerun` command is missing (pip install rerun-sdk)", file=sys.stderr)
+        return 2
+    if args.web:
+        host = "127.0.0.1" if args.bind in ("127.0.0.1", "0.0.0.0", "::") else args.bind
+        print(f"Rerun web viewer: http://{host}:{args.web_port}/?url=rerun%2Bhttp://{host}:{args.grpc_port}/proxy", flush=True)
+        print("Ctrl-C stops.", flush=True)
+    try:
+        if args.duration is not None:
+            deadline = time.monotonic() + args.duration
+            while proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.1)
+        else:
+            proc.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        _stop_group(proc)
+    return 0
