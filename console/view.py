@@ -312,8 +312,8 @@ class ConsoleView:
             th = float(r["theta"])
             tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
             # a rotation by +theta about +y takes the hanging leg (0, 0, -L) to (-L sin, 0, -L cos)
-            r = 0.7 * L
-            p0 = np.array([-r * math.sin(th), 0.0, -r * math.cos(th)], dtype=np.float32)
+            arm = 0.7 * L
+            p0 = np.array([-arm * math.sin(th), 0.0, -arm * math.cos(th)], dtype=np.float32)
             tangent = np.array([-math.cos(th), 0.0, math.sin(th)], dtype=np.float32)  # direction of +theta
             with self.server.atomic():
                 self.legs["pilot"].wxyz = _quat_y(float(r["theta_h"]))

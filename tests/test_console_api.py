@@ -174,7 +174,7 @@ def test_recordings_list_and_download(client):
 
 def test_websocket_telemetry(client):
     _ensure_idle(client)
-    client.post("/api/trials", json={"controller": "mip"})
+    number = client.post("/api/trials", json={"controller": "mip"}).json()["number"]
     try:
         with client.websocket_connect("/api/telemetry?rate=50") as ws:
             hello = json.loads(ws.receive_text())
@@ -183,7 +183,7 @@ def test_websocket_telemetry(client):
             t0 = time.time()
             while len(samples) < 25 and time.time() - t0 < 5:
                 m = json.loads(ws.receive_text())
-                if m["type"] == "sample":
+                if m["type"] == "sample" and m["trial"] == number:  # not the last one of the previous trial
                     samples.append(m)
             assert len(samples) == 25
             el = samples[-1]["sent"] - samples[0]["sent"]
@@ -212,3 +212,31 @@ def test_dependency_override():
     app.dependency_overrides[get_runtime] = lambda: Fake()
     with TestClient(app) as c:
         assert c.get("/api/gains").json() == {"k_s": 1.0}
+
+
+def test_view_follows_the_trial_without_errors(rt, client):
+    """The viser view (no browser needed) draws frames and status from the running trial."""
+    import socket
+
+    from console.view import ConsoleView
+
+    _ensure_idle(client)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    view = ConsoleView(rt, port=port).start()
+    try:
+        client.post("/api/trials", json={"controller": "mip"})
+        time.sleep(1.0)
+        assert view.frames > 10
+        assert "view error" not in view.message.content
+        assert "trial" in view.status_md.content and rt.trial["id"] in view.status_md.content
+        client.put("/api/gains", json={"k_d": 12.0})
+        time.sleep(0.1)
+        assert view.sliders["k_d"].value == 12.0  # an API change moves the slider
+        data = view.angle_plot.data
+        assert len(data) == 4 and len(data[0]) > 20
+    finally:
+        client.post("/api/trials/current/stop")
+        client.put("/api/gains", json={"k_d": 10.0})
+        view.close()

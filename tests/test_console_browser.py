@@ -135,7 +135,11 @@ def test_estop_button_latches_fault(page, console):
         assert fault == "estop"
         time.sleep(0.3)
         assert httpx.get(api.url + "/api/status").json()["fault"] == "estop"  # latched
-        page.get_by_text("ESTOP (latched)").first.wait_for(timeout=10_000)  # shown in the page
+        try:
+            page.get_by_text("ESTOP (latched)").first.wait_for(timeout=10_000)  # shown in the page
+        except Exception:
+            print(page.locator("body").inner_text()[:1500])
+            raise
     finally:
         httpx.post(api.url + "/api/trials/current/stop")
     page.get_by_role("button", name="Reset e-stop", exact=True).click()
