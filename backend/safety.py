@@ -29,6 +29,16 @@ FAULT_CODES = {
     "overrun": 8,
     "plant_status": 9,
     "controller_error": 10,
+    # CAN rig (backend.can_rig): the first word of a CanFault's reason
+    "can_watchdog": 11,
+    "can_integrity": 12,
+    "can_bus_error": 13,
+    "can_heartbeat_lost": 14,
+    "can_rig_fault": 15,
+    "can_estop": 16,
+    "can_send_error": 17,
+    "can_torque_range": 18,
+    "can_no_rig": 19,
 }
 
 

@@ -30,7 +30,7 @@ LOCKSTEP = dict(rx_wait=0.1)  # offline engine vs emulator thread: wait for the 
 
 
 def _channel() -> str:
-    return f"test-{uuid.uuid4().hex[:8]}"
+    return f"test-{uuid.uuid4().hex[:8]}-7654321"  # digits at the end: BLF channel numbering must cope
 
 
 @pytest.fixture
@@ -150,6 +150,7 @@ def test_each_injected_fault_gives_zero_torque_within_5_periods(channel, inject,
     host, rig = _zero_latency(eng, emu, rec, FAULT_AT)
     assert host <= 5 and rig <= 5, (host, rig, eng.safety.fault_detail)
     assert rec.rows[-1][2] != 0  # the latched fault code is in the recording
+    assert plant.last_fault.split(":")[0] == reason
 
 
 def test_latched_until_reset_then_torque_resumes(channel):
@@ -369,6 +370,7 @@ def test_can_traffic_is_logged_and_reads_back(channel, tmp_path, suffix):
     finally:
         emu.stop()
     n_frames = plant.counters["tx_frames"] + plant.counters["rx_frames"]
+    assert plant.counters["log_errors"] == 0
     msgs = list(can.LogReader(str(path)))
     assert len(msgs) == n_frames
     codec = Codec(node="HOST")
@@ -420,6 +422,28 @@ def test_bad_configuration_names_the_field(kwargs, field):
     with pytest.raises(ParameterError) as err:
         CanPlant(**kwargs)
     assert err.value.field == field
+
+
+def test_every_fault_name_has_a_telemetry_code():
+    from backend.can_rig import FAULT_PREFIXES, CanFault
+    from backend.safety import FAULT_CODES
+
+    assert set(FAULT_PREFIXES) <= set(FAULT_CODES)
+    exc = CanFault("can_watchdog: no valid JointState for 5 periods")
+    assert isinstance(exc, PlantFault) and exc.name == "can_watchdog" and exc.reason.endswith("periods")
+
+
+def test_status_fields_are_flat_numbers(channel):
+    emu = _emulator(channel)
+    try:
+        plant = CanPlant(channel=channel, **LOCKSTEP)
+        run_trial(build_engine(plant=plant), 0.1)
+    finally:
+        emu.stop()
+    f = plant.status_fields()
+    assert all(isinstance(v, float) for v in f.values())
+    assert f["can_valid"] > 200 and f["can_rejected"] == 0 and 0 < f["can_rtt_max_ms"] < 100
+    assert plant.status_fields()["can_rtt_max_ms"] == 0.0  # the maximum is per call
 
 
 def test_config_defaults_match_the_issue():

@@ -16,11 +16,12 @@ from ._codec import (
     load_dbc,
 )
 from ._log import CanLog
-from ._plant import FAULT_PREFIXES, HOST_STATE, CanConfig, CanPlant
+from ._plant import FAULT_PREFIXES, HOST_STATE, CanConfig, CanFault, CanPlant
 
 __all__ = [
     "CanPlant",
     "CanConfig",
+    "CanFault",
     "CanLog",
     "Codec",
     "CodecError",

@@ -30,6 +30,10 @@ class CanLog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = can.Logger(str(self.path))
+        # BLF numbers channels (16 bits) and python-can parses digits out of a
+        # channel name ("test-1234567"); give each name a small number instead.
+        self._numbered = self.path.suffix.lower() == ".blf"
+        self._channels: dict[object, int] = {}
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.written = 0
         self.errors = 0
@@ -50,6 +54,8 @@ class CanLog:
             if msg is _STOP:
                 break
             try:
+                if self._numbered and msg.channel is not None and not isinstance(msg.channel, int):
+                    msg.channel = self._channels.setdefault(msg.channel, len(self._channels))
                 writer.on_message_received(msg)
                 self.written += 1
             except Exception as exc:  # a full disk must not take the bus down with it

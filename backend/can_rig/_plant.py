@@ -9,12 +9,15 @@ reports it to the next ``read`` as a fault.  A second thread writes the CAN
 log when one is open.  Nothing here sleeps on the control thread except the
 bounded wait of ``read`` for a fresh JointState (``CanConfig.rx_wait``).
 
-Safe state: every problem raises :class:`~backend.plant.PlantFault` from
-``read`` (or ``write``) with a reason that starts with a stable name
-(``can_watchdog``, ``can_integrity``, ``can_bus_error``, ...); the engine
-answers with ZERO_COMMAND, which goes out as a TorqueCommand with
-``Enable = 0``, and latches the fault until an explicit reset.  This class
-reports the present condition; the latch is the engine's.
+Safe state: a problem raises :class:`CanFault` (a
+:class:`~backend.plant.PlantFault`) from ``read`` (or ``write``), once per
+episode, with a reason whose first word is its ``name`` and a key of
+``backend.safety.FAULT_CODES`` (``can_watchdog``, ``can_integrity``,
+``can_bus_error``, ...).  The engine answers with ZERO_COMMAND, which goes out
+as a TorqueCommand with ``Enable = 0``, and latches the fault until an explicit
+reset.  While the episode lasts, ``read`` returns the last good state flagged
+with a STATUS bit, so the recording goes on and a reset trips again.  This
+class reports the present condition; the latch is the engine's.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from ..types import STATUS_BUS_ERROR, STATUS_ESTOP, STATUS_SENSOR_FAULT, STATUS_
 from ._codec import FOREIGN_KINDS, REJECT_KINDS, AliveCheck, Codec, CodecError, load_dbc
 from ._log import CanLog
 
-__all__ = ["CanConfig", "CanPlant", "HOST_STATE", "FAULT_PREFIXES"]
+__all__ = ["CanConfig", "CanPlant", "CanFault", "HOST_STATE", "FAULT_PREFIXES"]
 
 # HostHeartbeat / RigHeartbeat State values (VAL_ tables of the DBC)
 HOST_STATE = {"boot": 0, "ready": 1, "running": 2, "fault": 3, "stopped": 4}
@@ -53,6 +56,14 @@ FAULT_PREFIXES = (
     "can_torque_range",
     "can_no_rig",
 )
+
+
+class CanFault(PlantFault):
+    """A PlantFault from the CAN rig; ``name`` is the reason's first word (a key of backend.safety.FAULT_CODES)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.name = reason.split(":", 1)[0]
 
 
 @dataclass(frozen=True)
@@ -150,7 +161,7 @@ class CanPlant:
     # -- state -----------------------------------------------------------------
     def _reset_state(self) -> None:
         c = self.config
-        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error") + REJECT_KINDS + FOREIGN_KINDS, 0)
+        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error", "log_errors") + REJECT_KINDS + FOREIGN_KINDS, 0)
         """Per-kind frame counts (reader thread writes, anyone reads): rx_frames = valid + rejects + unknown_id."""
         self._alive = AliveCheck(c.max_counter_delta)
         self._rejects = 0  # rejected frames on our IDs + error frames (reader)
@@ -183,6 +194,8 @@ class CanPlant:
         self._sent_at = [0.0] * 16
         self._rtt = np.zeros(self.config.rtt_samples)
         self._rtt_n = 0
+        self._rtt_last = math.nan
+        self._rtt_window_max = 0.0
         self._last_state: PlantState | None = None
         self._in_fault = ""  # reason of the fault episode in progress ("" while healthy)
         self._healthy = 1 << 30  # healthy reads since the last episode ended
@@ -221,7 +234,12 @@ class CanPlant:
             raise self._fault(f"can_no_rig: no valid JointState within {self.config.start_timeout:g} s on {self.interface}:{self.channel}")
 
     def read(self, t: float, dt: float) -> PlantState:
-        """The newest valid rig state; raises PlantFault on any stale, corrupt or faulted condition."""
+        """The newest valid rig state.
+
+        Raises:
+            CanFault: when a stale, corrupt or faulted condition starts (see
+                :meth:`_problem`); while it lasts, the held state flagged with a STATUS bit.
+        """
         c = self.config
         self._ticks += 1
         if self._consumed_js == (self._js.seq if self._js is not None else 0) and c.rx_wait > 0:
@@ -377,9 +395,13 @@ class CanPlant:
         return self._log.path
 
     def stop_log(self) -> int:
-        """Close the log (if any); returns the number of frames written."""
+        """Close the log (if any); returns the number of frames written (failures add to counters["log_errors"])."""
         log, self._log = self._log, None
-        return log.close() if log is not None else 0
+        if log is None:
+            return 0
+        written = log.close()
+        self.counters["log_errors"] += log.errors
+        return written
 
     @property
     def log_path(self) -> Path | None:
@@ -413,13 +435,33 @@ class CanPlant:
             "bus": f"{self.interface}:{self.channel}" if self._external_bus is None else str(getattr(self._external_bus, "channel_info", "external")),
         }
 
+    def status_fields(self) -> dict[str, float]:
+        """Cheap flat numbers for a status block polled from the control thread (no percentiles).
+
+        ``can_rtt_max_ms`` is the largest round trip since the previous call.
+        """
+        c = self.counters
+        rtt_max, self._rtt_window_max = self._rtt_window_max, 0.0
+        return {
+            "can_rx": float(c["rx_frames"]),
+            "can_valid": float(c["valid"]),
+            "can_rejected": float(self.rejected()),
+            "can_unknown_id": float(c["unknown_id"]),
+            "can_lost": float(c["lost_frames"]),
+            "can_bus_errors": float(c["bus_error"]),
+            "can_tx_errors": float(c["tx_errors"]),
+            "can_missed": float(self._missed),
+            "can_rtt_last_ms": self._rtt_last * 1e3,
+            "can_rtt_max_ms": rtt_max * 1e3,
+        }
+
     def describe(self) -> dict[str, Any]:
         return {"kind": "can", "interface": self.interface, "channel": self.channel, "bitrate": self.bitrate, "dt": self.dt, "config": self.config.to_dict()}
 
     # -- internals -------------------------------------------------------------
-    def _fault(self, reason: str) -> PlantFault:
+    def _fault(self, reason: str) -> CanFault:
         self.last_fault = reason
-        return PlantFault(reason)
+        return CanFault(reason)
 
     def _send(self, name: str, data: bytearray) -> None:
         bus = self._bus
@@ -514,8 +556,12 @@ class CanPlant:
                 sent = self._sent_at[echo]
                 if sent:
                     self._sent_at[echo] = 0.0
+                    rtt = time.perf_counter() - sent
+                    self._rtt_last = rtt
+                    if rtt > self._rtt_window_max:
+                        self._rtt_window_max = rtt
                     if self._rtt.size:
-                        self._rtt[self._rtt_n % self._rtt.size] = time.perf_counter() - sent
+                        self._rtt[self._rtt_n % self._rtt.size] = rtt
                         self._rtt_n += 1
             self._seq += 1
             js = _Joint(self._seq, values["Angle"], values["Velocity"], values["InteractionTorque"], int(values["Status"]))
