@@ -42,7 +42,7 @@ from typing import Any
 
 import can
 
-from backend.can_rig import AliveCheck, Codec, load_dbc
+from backend.can_rig import AliveCheck, BusReader, Codec, load_dbc
 from backend.can_rig._plant import HOST_STATE
 from backend.params import ParameterError, Validated, choice, param
 from backend.types import STATUS_ESTOP, Command
@@ -142,6 +142,7 @@ class RigEmulator:
         self._lock = threading.RLock()  # simulation state (reader and clock threads)
         self._running = False
         self._threads: list[threading.Thread] = []
+        self._reader: BusReader | None = None
         self._faults: dict[str, _Fault] = {}
         self._rng = random.Random(self.config.seed)
         self.history = _History()
@@ -156,17 +157,18 @@ class RigEmulator:
             return self
         self._bus = self._external_bus if self._external_bus is not None else can.Bus(interface=self._interface, channel=self._channel, **self._bus_kwargs)
         self._running = True
-        reader = threading.Thread(target=self._read_loop, name="rig-rx", daemon=True)
-        self._threads = [reader]
+        self._reader = BusReader(self._bus, self._handle, self._on_error, name="rig-rx").start()
         if self.config.clock == "wall":
-            self._threads.append(threading.Thread(target=self._clock_loop, name="rig-clock", daemon=True))
-        for th in self._threads:
-            th.start()
+            self._threads = [threading.Thread(target=self._clock_loop, name="rig-clock", daemon=True)]
+            self._threads[0].start()
         return self
 
     def stop(self) -> None:
         """Stop the threads and close an owned bus.  Idempotent."""
         self._running = False
+        if self._reader is not None:
+            self._reader.stop()
+            self._reader = None
         for th in self._threads:
             th.join(1.0)
         self._threads = []
@@ -414,23 +416,8 @@ class RigEmulator:
             self.counters["bus_error"] += 1
 
     # -- frames in -------------------------------------------------------------
-    def _read_loop(self) -> None:
-        while self._running:
-            bus = self._bus
-            try:
-                msg = bus.recv(0.05) if bus is not None else None
-            except Exception:
-                if not self._running:
-                    break
-                self.counters["bus_error"] += 1
-                time.sleep(0.005)
-                continue
-            if msg is None:
-                continue
-            try:
-                self._handle(msg)
-            except Exception:
-                self.counters["bus_error"] += 1
+    def _on_error(self, exc: BaseException, where: str) -> None:
+        self.counters["bus_error"] += 1
 
     def _handle(self, msg: can.Message) -> None:
         self.counters["rx_frames"] += 1

@@ -339,7 +339,7 @@ def test_100k_malformed_frames_on_the_bus_are_all_counted(channel):
         got = {k: plant.counters[k] - base[k] for k in ("bad_dlc", "bad_checksum", "unknown_id")}
         assert got == want
         assert plant.counters["rx_frames"] == plant.counters["valid"] + plant.rejected() + plant.counters["unknown_id"]
-        assert plant._reader is not None and plant._reader.is_alive()
+        assert plant._reader is not None and plant._reader.alive
         # the flood trips the integrity check once the engine looks, then the rig is usable again
         reasons = []
         for k in range(12):
@@ -467,3 +467,32 @@ def test_wall_clock_emulator_zeroes_torque_without_commands(channel):
         plant.stop()
     finally:
         emu.stop()
+
+
+def test_bus_reader_survives_recv_and_handler_exceptions(channel):
+    from backend.can_rig import BusReader
+
+    bus = _FlakyBus(channel)
+    tx = can.Bus(interface="virtual", channel=channel)
+    got, errors = [], []
+
+    def on_message(msg):
+        if msg.arbitration_id == 0x666:
+            raise ValueError("handler bug")
+        got.append(msg.arbitration_id)
+
+    reader = BusReader(bus, on_message, lambda exc, where: errors.append((type(exc).__name__, where))).start()
+    try:
+        bus.raise_next = 5
+        for fid in (0x1, 0x666, 0x2):
+            tx.send(can.Message(arbitration_id=fid, is_extended_id=False))
+        deadline = time.time() + 5
+        while len(got) < 2 and time.time() < deadline:
+            time.sleep(0.01)
+        assert got == [0x1, 0x2] and reader.alive
+        assert errors.count(("CanOperationError", "recv")) == 5 and ("ValueError", "handler") in errors
+    finally:
+        reader.stop()
+        tx.shutdown()
+        bus.shutdown()
+    assert not reader.alive

@@ -16,6 +16,7 @@ from ._codec import (
     load_dbc,
 )
 from ._log import CanLog
+from ._reader import BusReader
 from ._plant import FAULT_PREFIXES, HOST_STATE, CanConfig, CanFault, CanPlant
 
 __all__ = [
@@ -23,6 +24,7 @@ __all__ = [
     "CanConfig",
     "CanFault",
     "CanLog",
+    "BusReader",
     "Codec",
     "CodecError",
     "AliveCheck",

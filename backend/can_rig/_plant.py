@@ -38,6 +38,7 @@ from ..plant import PlantFault
 from ..types import STATUS_BUS_ERROR, STATUS_ESTOP, STATUS_SENSOR_FAULT, STATUS_STALE, Command, PlantState
 from ._codec import FOREIGN_KINDS, REJECT_KINDS, AliveCheck, Codec, CodecError, load_dbc
 from ._log import CanLog
+from ._reader import BusReader
 
 __all__ = ["CanConfig", "CanPlant", "CanFault", "HOST_STATE", "FAULT_PREFIXES"]
 
@@ -152,7 +153,7 @@ class CanPlant:
         self._log_path = Path(log_path) if log_path is not None else None
         self._log: CanLog | None = None
         self._cond = threading.Condition()
-        self._reader: threading.Thread | None = None
+        self._reader: BusReader | None = None
         self._running = False
         self.last_fault = ""
         """Reason of the last PlantFault raised (diagnostics; the latch is the engine's)."""
@@ -220,8 +221,7 @@ class CanPlant:
         if self._log_path is not None:
             self.start_log(self._log_path)
         self._running = True
-        self._reader = threading.Thread(target=self._read_loop, name="can-rx", daemon=True)
-        self._reader.start()
+        self._reader = BusReader(self._bus, self._on_message, self._on_error, name="can-rx").start()
         self._send_heartbeat("boot")
         deadline = time.perf_counter() + self.config.start_timeout
         with self._cond:
@@ -369,7 +369,7 @@ class CanPlant:
                 pass
         self._running = False
         if self._reader is not None:
-            self._reader.join(1.0)
+            self._reader.stop()
             self._reader = None
         self.stop_log()
         if bus is not None and bus is not self._external_bus:
@@ -482,33 +482,20 @@ class CanPlant:
         self._tx_hb_alive = (self._tx_hb_alive + 1) & 0xF
         self._send("HostHeartbeat", self.codec.encode("HostHeartbeat", {"State": HOST_STATE[state]}, self._tx_hb_alive))
 
-    def _read_loop(self) -> None:
-        """The reader thread: never dies of a bus or codec exception while running."""
-        backoff = 0.001
-        counters = self.counters
-        while self._running:
-            bus = self._bus
-            try:
-                msg = bus.recv(0.05) if bus is not None else None
-            except Exception as exc:  # python-can #1667: a recv() error must not end the reader
-                if not self._running:
-                    break
-                counters["bus_error"] += 1
-                self._bus_error = f"{type(exc).__name__}: {exc}"
-                time.sleep(backoff)
-                backoff = min(0.05, backoff * 2)
-                continue
-            backoff = 0.001
-            if msg is None:
-                continue
-            try:
-                self._handle(msg)
-            except Exception as exc:  # a bug here is a fault, not a dead reader
-                counters["bus_error"] += 1
-                self._bus_error = f"reader: {type(exc).__name__}: {exc}"
+    def _on_message(self, msg: can.Message) -> None:
+        """Reader thread: check one frame, then log it (rejected frames too: they are the evidence)."""
+        try:
+            self._handle(msg)
+        finally:
             log = self._log
             if log is not None:
                 log.put(msg)
+
+    def _on_error(self, exc: BaseException, where: str) -> None:
+        """Reader thread: an exception from recv() or from checking a frame; the next read() faults."""
+        self.counters["bus_error"] += 1
+        prefix = "" if where == "recv" else "reader: "
+        self._bus_error = f"{prefix}{type(exc).__name__}: {exc}"
 
     def _reject(self, kind: str) -> None:
         self.counters[kind] += 1
