@@ -189,6 +189,14 @@ def test_lost_heartbeats_trip_the_slow_watchdog(channel):
     assert host <= plant.config.heartbeat_timeout_periods
 
 
+@pytest.mark.parametrize("steps", [1, 3])
+def test_a_delay_within_max_age_is_latency_not_a_fault(channel, steps):
+    eng, plant, emu, rec = _run_fault(channel, lambda e: e.inject("delay", steps=steps, at_step=FAULT_AT), ticks=FAULT_AT + 100)
+    assert eng.safety.fault is None, eng.safety.fault_detail
+    assert plant.max_missed == steps  # the gap while the pipeline fills, then one state per period again
+    assert all(en for en, _, _ in rec.rows)
+
+
 def test_sporadic_drops_are_counted_not_faulted(channel):
     eng, plant, emu, rec = _run_fault(channel, lambda e: e.inject("drop", prob=0.05, at_step=50), ticks=800, plant_opts=dict(rx_wait=0.02))
     assert eng.safety.fault is None, eng.safety.fault_detail

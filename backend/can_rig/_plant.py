@@ -153,6 +153,7 @@ class CanPlant:
         self._log_path = Path(log_path) if log_path is not None else None
         self._log: CanLog | None = None
         self._cond = threading.Condition()
+        self._send_lock = threading.Lock()  # write() and send_estop() may come from different threads
         self._reader: BusReader | None = None
         self._running = False
         self.last_fault = ""
@@ -469,7 +470,8 @@ class CanPlant:
             raise self._fault("can_send_error: bus not open")
         msg = can.Message(arbitration_id=self._spec[name].frame_id, data=data, is_extended_id=False, timestamp=time.time(), is_rx=False)
         try:
-            bus.send(msg, timeout=self.dt)
+            with self._send_lock:
+                bus.send(msg, timeout=self.dt)
         except Exception as exc:
             self.counters["tx_errors"] += 1
             raise self._fault(f"can_send_error: {name}: {type(exc).__name__}: {exc}") from None
