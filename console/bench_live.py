@@ -66,6 +66,51 @@ _PRESS_JS = """([sid, key]) => {
 }"""
 
 
+def _renice_browser(profile: str, nice: int) -> int:
+    """Set the niceness of the Chromium processes of ``profile`` (and their children); returns how many.
+
+    Chromium raises its own browser and GPU processes to nice -8; on a small
+    host without a GPU its software rasteriser then outranks the console.
+    """
+    pids = set()
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if profile in cmd or ("chrom" in cmd and any(str(p) in _ppid_chain(int(d)) for p in pids)):
+            pids.add(int(d))
+    # children (renderer, GPU, utility processes) do not all carry the profile path
+    for d in os.listdir("/proc"):
+        if d.isdigit() and set(_ppid_chain(int(d))) & {str(p) for p in pids}:
+            pids.add(int(d))
+    n = 0
+    for pid in pids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, nice)
+            n += 1
+        except OSError:
+            pass
+    return n
+
+
+def _ppid_chain(pid: int, depth: int = 6) -> list[str]:
+    out = []
+    for _ in range(depth):
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                pid = int(f.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            break
+        if pid <= 1:
+            break
+        out.append(str(pid))
+    return out
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -125,7 +170,9 @@ def run_live(args) -> dict:
 
     ``args`` needs ``duration`` (s; default 60) and ``json`` (unused here: the
     caller prints); optional ``rate`` (Hz), ``chromium`` (path), ``slider_every`` (s),
-    ``recordings`` (directory; default a temporary one, removed afterwards).
+    ``recordings`` (directory; default a temporary one, removed afterwards),
+    ``browser_nice`` (niceness given to the browser's processes, default 5;
+    None leaves Chromium's own: it raises its GPU process to -8).
     """
     from playwright.sync_api import sync_playwright
 
@@ -137,6 +184,7 @@ def run_live(args) -> dict:
     rate = float(getattr(args, "rate", None) or 1000.0)
     chromium = getattr(args, "chromium", None) or os.environ.get("MIPEXO_CHROMIUM", "/usr/bin/chromium")
     slider_every = float(getattr(args, "slider_every", None) or 0.5)
+    browser_nice = getattr(args, "browser_nice", 5)
     rec_dir = getattr(args, "recordings", None)
     tmp = None
     if not rec_dir:
@@ -155,6 +203,8 @@ def run_live(args) -> dict:
             page = ctx.new_page()
             t0 = time.monotonic()
             page.goto(view.url)
+            if browser_nice is not None:
+                out["browser_nice"] = {"nice": browser_nice, "processes": _renice_browser(profile, browser_nice)}
             label = page.locator("label", has_text="k_s (N·m/rad)").first
             label.wait_for(timeout=60_000)
             out["browser_load_s"] = time.monotonic() - t0
@@ -203,11 +253,12 @@ def run_live(args) -> dict:
         out["overruns"] = int(stats["overruns"])
         out["skipped"] = int(stats["skipped"])
         log = list(rt.gain_log)
-        full = []
+        full, to_console = [], []
         for t_press, n_before in presses:
             later = [e for e in log[n_before:] if e[1] >= t_press - 0.002]  # page clock: 1 ms resolution
             if later:
                 full.append(later[0][2] - t_press)
+                to_console.append(later[0][1] - t_press)
         console_part = [e[2] - e[1] for e in log]
         out["slider_to_engine_ms"] = {
             "presses": len(presses),
@@ -215,6 +266,8 @@ def run_live(args) -> dict:
             "p50": _pct(full, 50) and _pct(full, 50) * 1e3,
             "p99": _pct(full, 99) and _pct(full, 99) * 1e3,
             "max": (max(full) * 1e3) if full else None,
+            "browser_to_console_p50": _pct(to_console, 50) and _pct(to_console, 50) * 1e3,
+            "browser_to_console_p99": _pct(to_console, 99) and _pct(to_console, 99) * 1e3,
             "console_only_p50": _pct(console_part, 50) and _pct(console_part, 50) * 1e3,
             "console_only_p99": _pct(console_part, 99) and _pct(console_part, 99) * 1e3,
             "playwright_call_p50": _pct(cdp_rtt, 50) and _pct(cdp_rtt, 50) * 1e3,
@@ -265,7 +318,8 @@ def format_live(r: dict) -> str:
     pe, s2e, e2w, rec = r["period_error_us"], r["slider_to_engine_ms"], r["engine_to_websocket_ms"], r["recording"]
     f = lambda v, spec=".2f": "n/a" if v is None else format(v, spec)  # noqa: E731
     lines = [
-        f"live bench: {r['duration_s']:g} s, {r['rate_set_hz']:g} Hz set, {r['realtime']['policy']} ({r['realtime']['detail']}), {r['host_cpus']} CPUs, console + 1 headless Chromium + 1 WebSocket client",
+        f"live bench: {r['duration_s']:g} s, {r['rate_set_hz']:g} Hz set, {r['realtime']['policy']} ({r['realtime']['detail']}), {r['host_cpus']} CPUs, console + 1 headless Chromium"
+        f" (nice {r.get('browser_nice', {}).get('nice', 'as launched')}) + 1 WebSocket client",
         f"  achieved rate      {r['achieved_rate_hz']:.1f} Hz ({r['ticks']} ticks)",
         f"  period error       p50 {pe['p50']:.0f} µs, p99 {pe['p99']:.0f} µs, p99.9 {pe['p999']:.0f} µs, max {pe['max']:.0f} µs",
         f"  overruns           {r['overruns']} (skipped deadlines {r['skipped']})",
@@ -281,6 +335,7 @@ if __name__ == "__main__":  # python -m console.bench_live [duration]
     import sys
     from types import SimpleNamespace
 
-    res = run_live(SimpleNamespace(duration=float(sys.argv[1]) if len(sys.argv) > 1 else 60.0, json=None))
+    nice = None if (len(sys.argv) > 2 and sys.argv[2] == "none") else 5
+    res = run_live(SimpleNamespace(duration=float(sys.argv[1]) if len(sys.argv) > 1 else 60.0, json=None, browser_nice=nice))
     print(format_live(res))
     print(json.dumps(res, indent=1, default=str))

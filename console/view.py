@@ -74,11 +74,11 @@ class ConsoleView:
         runtime: the console runtime (started).
         host: bind address (127.0.0.1 by default).
         port: viser port.
-        fps: scene update rate (Hz).
+        fps: scene update rate (Hz); the plots update at ~5 Hz, the status at ~4 Hz.
         window: seconds shown in the plots.
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 30.0, window: float = 10.0) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0) -> None:
         self.rt = runtime
         self.host, self.port = host, port
         self.fps = fps
@@ -89,6 +89,11 @@ class ConsoleView:
         self.sliders: dict[str, viser.GuiSliderHandle] = {}
         self._events_dirty = True
         self.frames = 0
+        # plots at ~5 Hz, status at ~4 Hz: a browser without a GPU must keep up
+        self._plot_every = max(1, round(fps / 5.0))
+        self._status_every = max(1, round(fps / 4.0))
+        self.plot_rate = 25.0
+        """Points per second in the plots."""
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> "ConsoleView":
@@ -185,7 +190,7 @@ class ConsoleView:
         self.message = gui.add_markdown("")
         with gui.add_folder("Events", expand_by_default=False):
             self.events_md = gui.add_markdown("")
-        n = int(self.window * 50)
+        n = int(self.window * 25)
         empty = tuple(np.zeros(n) for _ in range(4))
         self.angle_plot = gui.add_uplot(
             empty,
@@ -321,9 +326,9 @@ class ConsoleView:
                 self.legs["pred"].wxyz = _quat_y(float(r["theta_hat"]))
                 self.arrow.points = np.stack([p0, p0 + tangent * (0.04 * tau)])[None].astype(np.float32)
             self.frames += 1
-        if k % 3 == 0:
+        if k % self._plot_every == 0:
             self._plots()
-        if k % 8 == 0:
+        if k % self._status_every == 0:
             self._status()
         if self._events_dirty:
             self._events_dirty = False
@@ -336,7 +341,7 @@ class ConsoleView:
         h = rt.history.last(n)
         if len(h) < 2:
             return
-        step = max(1, int(rt.rate / 50))  # 50 points per second
+        step = max(1, int(rt.rate / self.plot_rate))
         h = h[::step]
         t = h["t"]
         nan = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
