@@ -66,6 +66,7 @@ __all__ = [
     "run_two_link",
     "two_link_metrics",
     "two_link_predictor_params",
+    "two_link_dmp_params",
     "two_link_urdf",
     "leg_1dof_urdf",
     "URDF_DIR",
@@ -338,13 +339,29 @@ class TwoLinkLog:
 
 
 def two_link_predictor_params(**overrides):
-    """The lead's ILC predictor tuned for gait: 12 harmonics (as the pilot data), gate floors of
-    0.01 rad and 0.15 rad/s (the 1-DOF floors fire every cycle on a walking leg and stall learning)."""
+    """The lead's ILC predictor tuned for gait (docs/HUALEX.md): 12 harmonics (as the pilot
+    data), gate floors of 0.01 rad and 0.15 rad/s, and a looser prediction-vs-pilot check
+    (10x the pattern tolerance, +0.5 rad/s): the anticipating hip prediction leads the pilot by
+    up to ~0.04 rad by design, and the 1-DOF tolerances close the gate on it every cycle."""
     from backend.control import PredictorParams
 
-    base = dict(n_harmonics=12, gate_pos_floor=0.01, gate_vel_floor=0.15)
+    base = dict(n_harmonics=12, gate_pos_floor=0.01, gate_vel_floor=0.15, gate_pred_k=10.0, gate_pred_vel=0.5)
     base.update(overrides)
     return PredictorParams(**base)
+
+
+def two_link_dmp_params(**overrides):
+    """DMP structure for gait: features [z, k u] and N kernels (see docs/HUALEX.md)."""
+    from backend.control import DmpParams
+
+    base = dict(features="zu", n_kernels=TWO_LINK_KERNELS)
+    base.update(overrides)
+    return DmpParams(**base)
+
+
+TWO_LINK_KERNELS = 50
+"""Kernels per DMP: with the paper's 25 the fit of the knee's swing peak ripples at 25 per
+cycle (~21 Hz at 1 m/s), which the impedance of eq. 12 turns into interaction torque."""
 
 
 def build_two_link_engine(
@@ -359,6 +376,7 @@ def build_two_link_engine(
     gains=None,
     limits=None,
     predictor=None,
+    dmp=None,
     pretrain_speed: float | None = 1.0,
     dt: float = 1e-3,
     substeps: int = 1,
@@ -379,6 +397,7 @@ def build_two_link_engine(
         leg: the true leg (default: uniform rods, ``TwoLinkParams()``).
         predictor: PredictorParams (both joints) or a pair (default:
             :func:`two_link_predictor_params`).
+        dmp: DmpParams for both joints (default: :func:`two_link_dmp_params`).
         pretrain_speed: the DMPs are pretrained on the normal-walking pattern at
             this speed (None: the lead's nominal sine).
         plant: use this plant instead of building a TwoLinkPlant.
@@ -411,7 +430,7 @@ def build_two_link_engine(
         rot = np.exp(1j * k * shift)
         pattern = np.stack([np.fft.irfft(np.fft.rfft(y) * rot, M) for y in (hip, knee)])
         pretrain = (pattern, stride_period(pretrain_speed, gparams.leg_length, gparams.g))
-    pred = TwoJointPredictor(pp, dt=plant.dt, pretrain=pretrain)
+    pred = TwoJointPredictor(pp, dmp=dmp if dmp is not None else two_link_dmp_params(), dt=plant.dt, pretrain=pretrain)
     return Engine(plant, ctrl, pred, gains=gains, safety=Safety(limits), sink=sink)
 
 

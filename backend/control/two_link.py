@@ -27,6 +27,7 @@ import numpy as np
 from ..gains import Gains
 from ..params import ParameterError
 from ..types import Command, PlantState, Prediction
+from .dmp import DmpParams
 from .predictor import DmpPredictor, PredictorParams
 from .sac import AccelEstimator, AccelParams
 from .two_link_model import TwoLinkParams, joint_terms
@@ -165,6 +166,7 @@ class TwoJointPredictor:
 
     Args:
         params: PredictorParams for both joints, or one per joint (hip, knee).
+        dmp: DMP structure for both joints (default: the lead's DmpParams for the mode).
         dt: control period (s).
         pretrain: optional ``(pattern, period)``: pattern of shape (2, M) (rad,
             uniform phase grid from heel strike) that each DMP is fitted to before
@@ -176,6 +178,7 @@ class TwoJointPredictor:
         self,
         params: PredictorParams | Sequence[PredictorParams] | None = None,
         *,
+        dmp: DmpParams | None = None,
         dt: float = 1e-3,
         pretrain: tuple[np.ndarray, float] | None = None,
     ) -> None:
@@ -194,7 +197,7 @@ class TwoJointPredictor:
             params = tuple(p.replace(pretrain_passes=0, nominal_period=float(period)) for p in params)
         self.params = params
         self.dt = dt
-        self.joints = tuple(DmpPredictor(p, dt=dt) for p in params)
+        self.joints = tuple(DmpPredictor(p, dmp, dt=dt) for p in params)
         self.reset()
 
     def reset(self) -> None:
