@@ -64,12 +64,26 @@ def simulate_two_link(args: argparse.Namespace) -> int:
     controller = getattr(args, "controller", "mip")
     model_error = float(getattr(args, "model_error", DEFAULT_MODEL_ERROR))
     accel = getattr(args, "accel", "measured")
+    mode = getattr(args, "predictor", "ilc") or "ilc"
+    for opt in ("rrd", "set"):
+        if getattr(args, opt, None):
+            print(f"warning: --{opt} is not supported with --leg two-link yet; ignored", file=sys.stderr)
     try:
+        from sim.two_link import two_link_dmp_params, two_link_predictor_params
+
         pilot = GaitPilot(GaitParams(speed=speed))
         change = getattr(args, "speed_change", None)
         if change:
             pilot.set_speed(float(change[1]), float(change[0]))
-        engine = build_two_link_engine(controller=controller, pilot=pilot, model_error=model_error, accel=accel, dt=1.0 / rate)
+        engine = build_two_link_engine(
+            controller=controller,
+            pilot=pilot,
+            model_error=model_error,
+            accel=accel,
+            dt=1.0 / rate,
+            predictor=two_link_predictor_params(mode=mode),
+            dmp=two_link_dmp_params(features="paper" if mode == "paper" else "zu"),
+        )
     except ParameterError as exc:
         return _err(str(exc))
     cycles = getattr(args, "cycles", None)
