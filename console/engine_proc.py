@@ -286,7 +286,34 @@ class EngineHost:
         )
         engine.safety = self.safety  # one latch across trials
         engine.sink = _Sink(self.ring, self, plant)
+        self._warm_up(spec, leg, sensors)
         return engine
+
+    def _warm_up(self, spec: TrialSpec, leg, sensors) -> None:
+        """Run the same controller and predictor offline (lockstep, simulated leg) past the first gait cycle.
+
+        The first per-cycle learning of a fresh process is ~10x slower than the
+        next ones (first calls into numpy's FFT and linear algebra); doing it
+        here, in the command thread before the trial's first tick, keeps it off
+        the live trial's deadlines.  Never raises.
+        """
+        from backend.control import AccelParams
+        from sim.scenarios import build_engine
+
+        try:
+            warm = build_engine(
+                controller=spec.controller,
+                predictor=spec.predictor,
+                accel=AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ),
+                leg=leg,
+                sensors=sensors,
+                dt=self.dt,
+            )
+            warm.start()
+            warm.run_lockstep(int(2.2 / self.dt))
+            warm.stop()
+        except Exception:
+            pass
 
     def cmd_stop_trial(self, msg: dict) -> dict:
         def stop() -> dict:
@@ -441,7 +468,7 @@ def main(cfg: EngineConfig, rx, tx) -> None:
     """Entry point of the engine process (``multiprocessing.Process(target=main, ...)``)."""
     import signal
 
-    sys.setswitchinterval(2e-4)  # the learning thread must not hold the GIL across a deadline
+    sys.setswitchinterval(5e-5)  # the learning thread must not hold the GIL across a deadline
     host = EngineHost(cfg, rx, tx)
     # Ctrl-C in a terminal reaches the whole process group: the console decides when the engine stops
     signal.signal(signal.SIGINT, signal.SIG_IGN)
