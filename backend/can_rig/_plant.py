@@ -7,7 +7,9 @@ the newest valid value of each message and wakes ``read``.  It survives every
 exception from the bus (python-can's Notifier does not: python-can #1667) and
 reports it to the next ``read`` as a fault.  A second thread writes the CAN
 log when one is open.  Nothing here sleeps on the control thread except the
-bounded wait of ``read`` for a fresh JointState (``CanConfig.rx_wait``).
+bounded wait of ``read`` for a fresh JointState (``CanConfig.rx_wait``, 0 by
+default: a live loop takes the newest state; a lockstep run against the
+emulator waits for the answer to each command).
 
 Safe state: a problem raises :class:`CanFault` (a
 :class:`~backend.plant.PlantFault`) from ``read`` (or ``write``), once per
@@ -78,7 +80,7 @@ class CanConfig(Validated):
     max_counter_delta: int = param(2, lo=1, hi=14, doc="largest accepted AliveCounter step (larger: counter_jump)")
     max_age: int = param(3, lo=0, hi=14, doc="a JointState answering a TorqueCommand older than this many periods is stale")
     reject_limit: int = param(10, lo=0, hi=1_000_000, doc="this many rejected frames within watchdog_periods -> fault can_integrity (0: off)")
-    rx_wait: float = param(2e-4, lo=0.0, hi=1.0, unit="s", doc="read() waits up to this long for a JointState newer than the last; lockstep runs against an emulator want ~0.05")
+    rx_wait: float = param(0.0, lo=0.0, hi=1.0, unit="s", doc="read() waits up to this long for a JointState newer than the last (0: live, take the newest; lockstep runs against the emulator want 0.05-0.1)")
     start_timeout: float = param(1.0, lo=0.0, hi=60.0, unit="s", doc="start() waits this long for the rig's first JointState")
     rtt_samples: int = param(200_000, lo=0, hi=10_000_000, doc="round-trip times kept for rtt_stats()")
 
