@@ -14,7 +14,7 @@ import pytest
 
 from backend.control import AccelParams
 from backend.control.two_link import TwoJointPredictor, TwoLinkController, sac_torque
-from backend.control.two_link_model import TwoLinkParams, joint_terms, to_joint, to_paper, forward_dynamics
+from backend.control.two_link_model import TwoLinkParams, forward_dynamics, joint_terms, to_paper
 from backend.gains import Gains
 from backend.types import PlantState, Prediction
 
