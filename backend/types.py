@@ -59,8 +59,8 @@ class Prediction:
     """Predicted pilot angle theta_hat_h (rad), eq. 2."""
     dtheta_hat: Joint
     """Predicted pilot velocity (rad/s), eq. 2."""
-    authority: float = 1.0
-    """Gate on the predictor's torque in [0, 1] (1 = full eq. 6 torque)."""
+    authority: Joint = 1.0
+    """Gate on the predictor's torque in [0, 1] (1 = full eq. 6 torque); per joint for multi-joint legs."""
 
 
 @dataclass(slots=True)

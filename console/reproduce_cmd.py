@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--accel", choices=("measured", "implicit"), default="measured", help="acceleration source of eq. 7 (default measured)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: one per core)")
     p.add_argument("--hualex", action="store_true", help="the two-link HUALEX study (Table 2 / Fig. 11) instead")
+    p.add_argument("--model-error", type=float, default=None, metavar="E", help="--hualex: model error (default 0.2); Table 1 fixes its own")
+    p.add_argument("--cycles", type=int, default=None, metavar="N", help="--hualex: gait cycles per run (default 12)")
 
 
 def _one(cond_index: int, key: str, controller: str, predictor: str, accel: str) -> tuple[int, str, dict]:
@@ -81,7 +83,6 @@ def report(doc: dict) -> str:
     head = f"{'condition':38s} {'controller':10s} " + " ".join(f"{m:>11s}" for m in METRICS)
     lines.append(head)
     lines.append("-" * len(head))
-    notes = []
     for c in doc["conditions"]:
         r = c["results"]
         for key in ("sac", "mip_paper", "mip"):
@@ -112,7 +113,6 @@ def report(doc: dict) -> str:
                 f"paper's {paper_ratio:.1f}x NOT reached ({whole:.2f}x whole run, {steady:.2f}x steady): at each pattern switch "
                 "the gate hands the pilot back to SAC for the switch cycle and one clean cycle to learn from"
             )
-            notes.append(c["name"])
         lines.append(f"{'':38s} {'verdict':10s} {verdict}")
         lines.append("")
     lines.append(
@@ -131,6 +131,9 @@ def run(args: argparse.Namespace) -> int:
         from console.two_link_cmd import reproduce_hualex
 
         return reproduce_hualex(args)
+    if args.model_error is not None or args.cycles is not None:
+        print("error: --model-error and --cycles apply to --hualex only (Table 1 fixes its conditions)", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
 
     def bar(done: int, total: int) -> None:

@@ -26,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
     p.add_argument("--accel", choices=ACCEL_MODES, default="measured", help="acceleration source of eq. 7 (default measured)")
     p.add_argument("--speed", type=float, default=1.0, metavar="V", help="two-link: walking speed in m/s")
+    from console.two_link_cmd import add_two_link_arguments
+
+    add_two_link_arguments(p)
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
     p.add_argument("--csv", required=True, metavar="PATH", help="per-tick CSV; PATH.json gets every parameter")
     p.add_argument("--rrd", metavar="PATH", help="also write a Rerun recording")

@@ -275,7 +275,10 @@ def hualex_report(doc: dict) -> str:
 def reproduce_hualex(args: argparse.Namespace) -> int:
     """``mipexo reproduce --hualex [--json PATH]``; returns 0 when MIP beats SAC everywhere, else 1."""
     accel = getattr(args, "accel", "measured")
-    model_error = float(getattr(args, "model_error", DEFAULT_MODEL_ERROR) or DEFAULT_MODEL_ERROR)
+    me = getattr(args, "model_error", None)
+    model_error = DEFAULT_MODEL_ERROR if me is None else float(me)
+    if not (0.0 <= model_error < 1.0):
+        return _err(f"--model-error = {model_error} is not allowed: must be in [0, 1)")
     cycles = int(getattr(args, "cycles", None) or 12)
     jobs = int(getattr(args, "jobs", 0) or 0)
 
