@@ -36,6 +36,9 @@ COLORS = {
     "tau": (214, 39, 40),
 }
 
+ARROW_M_PER_NM = 0.3
+"""Drawn length of the interaction-torque arrow per N·m."""
+
 LABELS = {
     "k_s": "k_s (N·m/rad)",
     "k_d": "k_d (N·m·s/rad)",
@@ -123,8 +126,10 @@ class ConsoleView:
         s = self.server.scene
         s.set_up_direction("+z")
         # cheap to render: a browser without a GPU (software WebGL) redraws on every update
-        s.configure_default_lights(enabled=True, cast_shadow=False)
+        s.configure_default_lights(enabled=False, cast_shadow=False)
         s.configure_environment_map(hdri=None)
+        s.add_light_ambient("/light/ambient", intensity=1.2)
+        s.add_light_directional("/light/key", intensity=1.5, cast_shadow=False, wxyz=(0.92, -0.38, 0.0, 0.0))
         s.add_grid("/grid", width=2.0, height=2.0, plane="xz", position=(0.0, 0.05, -0.5), cell_size=0.1)
         s.add_icosphere("/hip", radius=0.03, color=(60, 60, 60))
         L = 0.43
@@ -150,13 +155,15 @@ class ConsoleView:
         cam.position = (0.15, -1.3, -0.15)
         cam.look_at = (0.0, 0.0, -0.3)
         cam.up = (0.0, 0.0, 1.0)
+        # the torque arrow rides on the exoskeleton link: in the link's frame +theta is -x
+        self._arm = 0.7 * L
         self.arrow = s.add_arrows(
-            "/tau_h",
-            points=np.array([[[0.0, 0.0, -0.3], [0.0, 0.0, -0.3]]], dtype=np.float32),
+            "/legs/exo/tau_h",
+            points=np.array([[[0.0, 0.0, -self._arm], [-0.001, 0.0, -self._arm]]], dtype=np.float32),
             colors=COLORS["tau"],
-            shaft_radius=0.008,
-            head_radius=0.02,
-            head_length=0.03,
+            shaft_radius=0.006,
+            head_radius=0.015,
+            head_length=0.02,
         )
 
     # -- GUI ---------------------------------------------------------------------
@@ -166,30 +173,6 @@ class ConsoleView:
         gui.configure_theme(control_width="large", dark_mode=False)
         self.status_md = gui.add_markdown("starting ...")
         gui.add_markdown("legs: <span style='color:#969696'>■ pilot (ghost)</span> · <span style='color:#1f77b4'>■ exoskeleton</span> · <span style='color:#ff7f0e'>■ predicted</span> · <span style='color:#d62728'>→ τ_h</span>")
-        with gui.add_folder("Trial"):
-            self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
-            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next trial")
-            self.start_btn = gui.add_button("Start trial", color="green")
-            self.stop_btn = gui.add_button("Stop trial")
-            self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
-            self.estop_btn = gui.add_button("E-stop", color="red", hint="zero torque, latched until reset")
-            self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
-            self.note = gui.add_text("Note", initial_value="")
-            self.mark_btn = gui.add_button("Mark event")
-        with gui.add_folder("Gains"):
-            for name, md in spec(Gains):
-                if md.get("live"):
-                    self._add_slider(name, md, rt.gains)
-        if rt.plant == "sim":
-            from sim.rig_like import SimLive
-
-            with gui.add_folder("Simulation"):
-                for name, md in spec(SimLive):
-                    if md.get("live"):
-                        self._add_slider(name, md, rt.sim)
-        self.message = gui.add_markdown("")
-        with gui.add_folder("Events", expand_by_default=False):
-            self.events_md = gui.add_markdown("")
         n = int(self.window * 25)
         empty = tuple(np.zeros(n) for _ in range(4))
         self.angle_plot = gui.add_uplot(
@@ -219,6 +202,30 @@ class ConsoleView:
             aspect=1.6,
         )
 
+        with gui.add_folder("Trial"):
+            self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
+            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next trial")
+            self.start_btn = gui.add_button("Start trial", color="green")
+            self.stop_btn = gui.add_button("Stop trial")
+            self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
+            self.estop_btn = gui.add_button("E-stop", color="red", hint="zero torque, latched until reset")
+            self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
+            self.note = gui.add_text("Note", initial_value="")
+            self.mark_btn = gui.add_button("Mark event")
+        with gui.add_folder("Gains"):
+            for name, md in spec(Gains):
+                if md.get("live"):
+                    self._add_slider(name, md, rt.gains)
+        if rt.plant == "sim":
+            from sim.rig_like import SimLive
+
+            with gui.add_folder("Simulation"):
+                for name, md in spec(SimLive):
+                    if md.get("live"):
+                        self._add_slider(name, md, rt.sim)
+        self.message = gui.add_markdown("")
+        with gui.add_folder("Events", expand_by_default=False):
+            self.events_md = gui.add_markdown("")
         self.controller.on_update(self._on_controller)
         self.pilot.on_update(self._on_pilot)
         self.start_btn.on_click(lambda e: self._guard(lambda: rt.start_trial(controller=self.controller.value, pilot=self.pilot.value, source=self._who(e))))
@@ -284,8 +291,9 @@ class ConsoleView:
                 sl = self.sliders.get(c["name"])
                 if sl is not None:
                     sl.value = float(getattr(store.current, c["name"]))
-        elif ev.kind == "controller":
+        elif ev.kind in ("controller", "trial"):
             self.controller.value = self.rt.controller
+            self.pilot.value = self.rt.pilot
         elif ev.kind == "record":
             self.record.value = self.rt.record
         self._events_dirty = True
@@ -313,18 +321,18 @@ class ConsoleView:
         last = rt.history.last(1)
         if len(last):
             r = last[0]
-            L = self.leg_length
             th = float(r["theta"])
             tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
-            # a rotation by +theta about +y takes the hanging leg (0, 0, -L) to (-L sin, 0, -L cos)
-            arm = 0.7 * L
-            p0 = np.array([-arm * math.sin(th), 0.0, -arm * math.cos(th)], dtype=np.float32)
-            tangent = np.array([-math.cos(th), 0.0, math.sin(th)], dtype=np.float32)  # direction of +theta
+            arm = self._arm
+            length = ARROW_M_PER_NM * tau
+            if abs(length) < 1e-3:
+                length = math.copysign(1e-3, length if length else 1.0)
+            pts = np.array([[[0.0, 0.0, -arm], [-length, 0.0, -arm]]], dtype=np.float32)
             with self.server.atomic():
                 self.legs["pilot"].wxyz = _quat_y(float(r["theta_h"]))
                 self.legs["exo"].wxyz = _quat_y(th)
                 self.legs["pred"].wxyz = _quat_y(float(r["theta_hat"]))
-                self.arrow.points = np.stack([p0, p0 + tangent * (0.04 * tau)])[None].astype(np.float32)
+                self.arrow.points = pts
             self.frames += 1
         if k % self._plot_every == 0:
             self._plots()

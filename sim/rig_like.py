@@ -79,7 +79,7 @@ class SimLive(Validated):
     k_c: float = param(100.0, lo=0.0, hi=1000.0, unit="N·m/rad", doc="pilot coupling stiffness k_c (eq. 13)", live=True)
     k_b: float = param(10.0, lo=0.0, hi=100.0, unit="N·m·s/rad", doc="pilot coupling damping k_b (eq. 13)", live=True)
     model_error: float = param(
-        0.0, lo=-0.5, hi=0.5, doc="relative error of the controller's model (J, B, m g l); applied at trial start", live=True
+        0.0, lo=0.0, hi=0.5, doc="model error e: J_hat = (1 - e) J, B_hat = (1 - e) B (as sim.scenarios); applied at trial start", live=True
     )
     amplitude: float = param(math.pi / 6, lo=0.05, hi=1.2, unit="rad", doc="pilot amplitude (sine pilot)", live=True)
     omega: float = param(2 * math.pi, lo=0.5, hi=20.0, unit="rad/s", doc="pilot angular frequency (sine pilot)", live=True)
