@@ -40,7 +40,7 @@ from typing import Callable
 import numpy as np
 
 from ..gains import Gains
-from ..params import Validated, choice, param
+from ..params import ParameterError, Validated, choice, param
 from ..types import PlantState, Prediction
 from .dmp import TWO_PI, DmpParams, Oscillator, RhythmicDmp
 
@@ -110,20 +110,44 @@ class DmpPredictor:
         self._buf: list[tuple] = []  # per tick: t, theta, dtheta, tau_h, theta_h, theta_hat, authority
         self.cycles_learned = 0
         self.learn_seconds: list[float] = []
+        self._nominal: tuple[np.ndarray, float] | None = None
+        self.reset()
+
+    def pretrain(self, pattern, period: float) -> None:
+        """Make ``pattern`` the nominal cycle the DMP is trained on before a trial (and after each reset).
+
+        Args:
+            pattern: one gait cycle of the pilot's angle (rad), sampled uniformly in
+                phase from heel strike; any length >= 8 (resampled spectrally).
+            period: its period (s); the oscillator starts with it.
+        """
+        src = np.asarray(pattern, dtype=float)
+        if src.ndim != 1 or src.size < 8 or not np.all(np.isfinite(src)):
+            raise ParameterError("pretrain.pattern", getattr(src, "shape", src), "a finite 1-D array of >= 8 samples (rad)")
+        if not (self.params.min_period <= period <= self.params.max_period):
+            raise ParameterError("pretrain.period", period, f"in [{self.params.min_period:g}, {self.params.max_period:g}] s")
+        M = self.params.grid
+        spec = np.fft.rfft(src) * (M / src.size)
+        full = np.zeros(M // 2 + 1, dtype=complex)
+        k = min(full.size, spec.size)
+        full[:k] = spec[:k]
+        self._nominal = (_lowpass(np.fft.irfft(full, M), self.params.n_harmonics), float(period))
         self.reset()
 
     # -- setup -------------------------------------------------------------
     def reset(self) -> None:
         p = self.params
-        self.osc = Oscillator(self.dmp_params, p.nominal_period)
+        self._phase_grid = np.arange(p.grid) * (TWO_PI / p.grid)
+        if self._nominal is None:
+            self._nominal = (p.nominal_amplitude * np.sin(self._phase_grid), p.nominal_period)
+        pattern, period = self._nominal
+        self.osc = Oscillator(self.dmp_params, period)
         self.dmp = RhythmicDmp(self.dmp_params)
-        M = p.grid
-        self._phase_grid = np.arange(M) * (TWO_PI / M)
-        nominal = p.nominal_amplitude * np.sin(self._phase_grid)
         if p.pretrain_passes:
-            self.dmp.fit_cycle(nominal, period=p.nominal_period, passes=p.pretrain_passes)
-        self._target = nominal  # what the DMP was last taught (phase grid)
-        self._set_pattern(nominal, nominal * 0.0 + p.nominal_amplitude * np.cos(self._phase_grid) * (TWO_PI / p.nominal_period), change=0.0, resid=(0.0, 0.0))
+            self.dmp.fit_cycle(pattern, period=period, passes=p.pretrain_passes, n_harmonics=p.n_harmonics)
+        self._target = pattern  # what the DMP was last taught (phase grid)
+        vel = _spectral_derivative(pattern, TWO_PI / period)
+        self._set_pattern(pattern, vel, change=0.0, resid=(0.0, 0.0))
         self._buf = []
         self._t_event = None
         self._authority = 1.0

@@ -194,7 +194,7 @@ class TwoJointPredictor:
             if pattern.ndim != 2 or pattern.shape[0] != 2 or pattern.shape[1] < 8:
                 raise ParameterError("pretrain.pattern", pattern.shape, "an array of shape (2, M), M >= 8")
             self.pretrain = (pattern, float(period))
-            params = tuple(p.replace(pretrain_passes=0, nominal_period=float(period)) for p in params)
+            params = tuple(p.replace(nominal_period=float(period)) for p in params)
         self.params = params
         self.dt = dt
         self.joints = tuple(DmpPredictor(p, dmp, dt=dt) for p in params)
@@ -208,7 +208,8 @@ class TwoJointPredictor:
         if self.pretrain is not None:
             pattern, period = self.pretrain
             for j, pat in zip(self.joints, pattern):
-                _pretrain(j, pat, period)
+                j.pretrain(pat, period)
+            knee.osc = _SharedPhase(hip)
 
     @property
     def gate_events(self) -> int:
@@ -250,28 +251,4 @@ def _item(v, i: int) -> float:
     return float(v[i])
 
 
-def _pretrain(pred: DmpPredictor, pattern: np.ndarray, period: float) -> None:
-    """Fit ``pred``'s DMP to one cycle of ``pattern`` and make it the expected pilot pattern.
-
-    Uses DmpPredictor internals (``_target``, ``_set_pattern``): the public
-    predictor pretrains on a nominal sine only (see docs/HUALEX.md).
-    """
-    p = pred.params
-    M = p.grid
-    src = np.asarray(pattern, dtype=float)
-    # resample the pattern onto the predictor's phase grid, spectrally (periodic)
-    spec = np.fft.rfft(src) / src.size
-    spec = spec[: min(spec.size, M // 2)]
-    spec_full = np.zeros(M // 2 + 1, dtype=complex)
-    spec_full[: spec.size] = spec * M
-    target = np.fft.irfft(spec_full, M)
-    pred.dmp.w[:] = 0.0
-    pred.dmp.fit_cycle(target, period=period, passes=2, n_harmonics=p.n_harmonics)
-    harm = np.arange(M // 2 + 1)
-    s2 = np.fft.rfft(target)
-    s2[p.n_harmonics + 1 :] = 0.0
-    pos = np.fft.irfft(s2, M)
-    vel = np.fft.irfft(s2 * 1j * harm * (2.0 * math.pi / period), M)
-    pred._target = pos
-    pred._set_pattern(pos, vel, change=0.0, resid=(0.0, 0.0))
 
