@@ -208,9 +208,10 @@ class RigEmulator:
         if not (0.0 <= prob <= 1.0):
             raise ParameterError("RigEmulator.inject.prob", prob, "in [0, 1]")
         names = set(messages) if messages is not None else ({"PilotState", "GaitEvent", "JointState"} if kind == "delay" else {"JointState"})
-        unknown = names - set(self._ids)
+        sent = {n for n, spec in self.codec.by_name.items() if "RIG" in spec.senders}
+        unknown = names - sent
         if unknown:
-            raise ParameterError("RigEmulator.inject.messages", sorted(unknown), "DBC message names: " + ", ".join(sorted(self._ids)))
+            raise ParameterError("RigEmulator.inject.messages", sorted(unknown), "messages the rig sends: " + ", ".join(sorted(sent)))
         with self._lock:
             start = self._step if at_step is None else int(at_step)
             self._faults[kind] = _Fault(kind, frozenset(names), float(prob), int(steps), int(per_step), start, None if duration is None else start + int(duration))

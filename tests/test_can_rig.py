@@ -410,6 +410,13 @@ def test_start_log_and_stop_log_per_trial(channel, tmp_path):
 # -- construction ----------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("kwargs", [dict(kind="explode"), dict(kind="drop", prob=1.5), dict(kind="corrupt", messages=("TorqueCommand",))])
+def test_bad_fault_injection_names_the_argument(kwargs):
+    emu = RigEmulator(SimPlant())
+    with pytest.raises(ParameterError, match="RigEmulator.inject"):
+        emu.inject(kwargs.pop("kind"), **kwargs)
+
+
 def test_create_plant_can_with_options():
     plant = create_plant("can", interface="virtual", channel="x", bitrate=500_000, watchdog_periods=3)
     assert isinstance(plant, CanPlant) and plant.config.watchdog_periods == 3 and plant.bitrate == 500_000
