@@ -38,6 +38,7 @@ from starlette.requests import HTTPConnection
 
 from backend.gains import Gains
 from backend.params import ParameterError, allowed_text, check_value, spec
+from backend.telemetry import CommandError
 
 from .runtime import CONTROLLERS, PILOTS, PREDICTORS, Conflict, Event, Runtime
 
@@ -405,6 +406,14 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
     @app.exception_handler(ParameterError)
     async def _on_param_error(request: Request, exc: ParameterError):
         return _param_error(exc)
+
+    @app.exception_handler(CommandError)
+    async def _on_engine_gone(request: Request, exc: CommandError):
+        return JSONResponse(status_code=503, content={"detail": f"engine: {exc}"})
+
+    @app.exception_handler(Conflict)
+    async def _on_conflict(request: Request, exc: Conflict):
+        return JSONResponse(status_code=409, content={"detail": str(exc)})
 
     for r in (status_router, gains_router, trials_router, safety_router, recordings_router, telemetry_router):
         app.include_router(r, prefix="/api")

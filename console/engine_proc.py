@@ -272,7 +272,7 @@ class EngineHost:
                 raise ParameterError("pilot", spec.pilot, "one of 'sine', 'multi'")
             plant = create_plant("sim", pilot=pilot, leg=leg, sensors=sensors, dt=self.dt, **spec.plant_kwargs)
         else:
-            plant = create_plant(spec.plant, **spec.plant_kwargs)
+            plant = create_plant(spec.plant, **{"dt": self.dt, **spec.plant_kwargs})
         engine = build_engine(
             controller=spec.controller,
             predictor=spec.predictor,
@@ -351,6 +351,9 @@ class EngineHost:
 
         self._in_loop(reset)
         return {"fault": None}
+
+    def cmd_fault_info(self, msg: dict) -> dict:
+        return {"fault": self.safety.fault, "detail": self.safety.fault_detail}
 
     def cmd_stats(self, msg: dict) -> dict:
         c = self.clock

@@ -3,9 +3,10 @@
 The console's pump thread hands each batch of ring records to
 :meth:`TrialRecorder.add`; :meth:`TrialRecorder.flush` (every ~100 ms) sends
 them as columns on the ``time`` (engine time, s) and ``tick`` timelines.  Ticks
-the recorder could not keep (the ring lapped the reader, or a hole in the tick
-sequence) are counted, logged into the recording and reported -- never dropped
-silently.  The 3D legs and the interaction-torque arrow are logged at
+the recorder could not keep (the ring lapped the reader) are counted as
+``ticks_lost``; ticks for which the engine published no sample (a plant read
+that raised: no state to record) as ``ticks_without_sample``.  Both are logged
+into the recording and reported -- never dropped silently.  The 3D legs and the interaction-torque arrow are logged at
 ``leg_rate`` Hz (decimated; the plots keep every tick).
 
 Library code: takes and owns an explicit ``RecordingStream``; no global one.
@@ -225,7 +226,8 @@ class TrialRecorder:
         return {
             "file": str(self.path),
             "ticks_kept": self.kept + sum(len(p) for p in self._pending),
-            "ticks_lost": self.lost,
+            "ticks_lost": self.lost - self.holes,
+            "ticks_without_sample": self.holes,
             "first_tick": self.first_tick,
             "last_tick": self.last_tick,
             "coverage": (self.kept / expected) if expected else math.nan,
@@ -238,11 +240,14 @@ class TrialRecorder:
             if self.closed:
                 return self.summary()
             s = self.summary()
-            text = f"trial {self.trial_id} closed{': ' + note if note else ''}; ticks kept {s['ticks_kept']}, lost {s['ticks_lost']}"
+            text = (
+                f"trial {self.trial_id} closed{': ' + note if note else ''}; ticks kept {s['ticks_kept']}, lost {s['ticks_lost']}"
+                f", without a sample (the plant could not be read) {s['ticks_without_sample']}"
+            )
             self.rec.send_columns(
                 f"{ENTITY['log']}/recorder",
                 indexes=[rr.TimeColumn("time", duration=[self.last_t])],
-                columns=rr.TextLog.columns(text=[text], level=["WARN" if s["ticks_lost"] else "INFO"]),
+                columns=rr.TextLog.columns(text=[text], level=["WARN" if (s["ticks_lost"] or s["ticks_without_sample"]) else "INFO"]),
             )
             self.rec.log(f"{ENTITY['info']}/summary", rr.TextDocument(json.dumps(s, indent=2, default=str)), static=True)
             self.closed = True

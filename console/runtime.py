@@ -205,6 +205,7 @@ class Runtime:
         """(gain sequence number, console time it was sent, engine time of the first tick using it), CLOCK_MONOTONIC."""
         self._status: dict[str, float] = {}
         self._fault_code = 0
+        self.fault_detail = ""
         self._stop = threading.Event()
         self._proc: mp.process.BaseProcess | None = None
         self.client: CommandClient | None = None
@@ -392,12 +393,17 @@ class Runtime:
                 raise Conflict(f"fault {fault!r} is latched: reset it first")
             no = self._trial_no + 1
             trial_id = f"{time.strftime('%Y%m%d-%H%M%S')}-trial{no:03d}-{controller}"
+            plant_kwargs = dict(self.plant_kwargs)
+            if plant == "can" and self.record and "log_path" not in plant_kwargs:
+                # the rig's CAN traffic beside the trial's .rrd (python-can log)
+                self.recordings.mkdir(parents=True, exist_ok=True)
+                plant_kwargs["log_path"] = str((self.recordings / f"{trial_id}.can.log").resolve())
             tspec = TrialSpec(
                 controller=controller,
                 predictor=predictor,
                 pilot=pilot,
                 plant=plant,
-                plant_kwargs=self.plant_kwargs,
+                plant_kwargs=plant_kwargs,
                 preset=self.preset,
                 sim=self.sim.current.to_dict(),
                 gains=self.gains.current.to_dict(),
@@ -551,6 +557,7 @@ class Runtime:
         """Latch the e-stop (zero torque within one tick)."""
         self.client.call("estop", reason=reason or f"e-stop by {source}", timeout=2.0)
         self._fault_code = FAULT_CODES["estop"]
+        self.fault_detail = reason or f"e-stop by {source}"
         self._emit(Event(time.time(), "fault", source, "E-STOP latched" + (f": {reason}" if reason else "")))
         return {"fault": "estop"}
 
@@ -563,6 +570,7 @@ class Runtime:
         except CommandError as exc:
             raise Conflict(str(exc)) from exc
         self._fault_code = 0
+        self.fault_detail = ""
         self._status["fault_code"] = 0.0
         self._emit(Event(time.time(), "fault", source, "fault latch reset"))
         return {"fault": None}
@@ -584,6 +592,7 @@ class Runtime:
         return {
             "engine_alive": self.engine_alive,
             "fault": self.fault,
+            "fault_detail": self.fault_detail or None,
             "controller": self.controller,
             "pilot": self.pilot,
             "plant": self.plant,
@@ -698,9 +707,14 @@ class Runtime:
         self._status = st
         code = int(st.get("fault_code", 0))
         if code != self._fault_code:
-            old = self.fault
             self._fault_code = code
             if code:
-                self._emit(Event(time.time(), "fault", "engine", f"fault latched: {self.fault}", {"code": code}))
-            elif old is not None:
-                pass  # a reset was already announced by reset_fault
+                try:
+                    info = self.client.call("fault_info", timeout=1.0)
+                    self.fault_detail = info.get("detail") or ""
+                except CommandError:
+                    self.fault_detail = ""
+                detail = f" ({self.fault_detail})" if self.fault_detail else ""
+                self._emit(Event(time.time(), "fault", "engine", f"fault latched: {self.fault}{detail}", {"code": code, "detail": self.fault_detail}))
+            else:  # a reset (announced by reset_fault)
+                self.fault_detail = ""

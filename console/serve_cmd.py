@@ -13,6 +13,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", default="sim", help="plant registry name (default: sim, the simulated leg)")
     p.add_argument("--preset", default="rig_like", choices=("rig_like", "paper"), help="simulated leg: rig_like (human-scale, sensor effects) or paper (light bar, ideal sensors)")
     p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="extra plant constructor argument (repeatable; VALUE parsed as JSON when it can be)")
+    p.add_argument("--can-interface", default=None, help="with --plant can: python-can interface (e.g. remote, socketcan, virtual)")
+    p.add_argument("--can-channel", default=None, help="with --plant can: python-can channel (e.g. ws://127.0.0.1:54701/, can0)")
+    p.add_argument("--can-bitrate", type=int, default=None, help="with --plant can: bitrate (default: the plant's, 1 Mbit/s)")
     p.add_argument("--api-port", type=int, default=8000, help="HTTP API port (default 8000)")
     p.add_argument("--viser-port", type=int, default=8080, help="viser view port (default 8080)")
     p.add_argument("--host", default="127.0.0.1", help="bind address of the API and the view (default 127.0.0.1)")
@@ -45,6 +48,13 @@ def run(args: argparse.Namespace) -> int:
     from .view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this
+    for flag, key in (("can_interface", "interface"), ("can_channel", "channel"), ("can_bitrate", "bitrate")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            if args.plant != "can":
+                print(f"mipexo serve: --{flag.replace('_', '-')} needs --plant can", file=sys.stderr)
+                return 2
+            plant_kwargs[key] = value
     plant_kwargs.update(parse_plant_args(args.plant_arg))
     try:
         rt = Runtime(
