@@ -124,3 +124,29 @@ def test_killing_the_console_makes_the_engine_safe(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
         if engine_pid and _pid_alive(engine_pid):
             os.kill(engine_pid, signal.SIGKILL)
+
+
+def test_silent_console_trips_the_heartbeat_watchdog(tmp_path):
+    """The console process alive but its heartbeat stopped (e.g. hung): the engine goes safe after the timeout."""
+    from console.runtime import Runtime
+
+    with Runtime(recordings=tmp_path, record=False, heartbeat_timeout=0.3) as rt:
+        rt.start_trial(controller="mip", source="test")
+        time.sleep(0.5)
+        assert rt.engine_status()["fault_code"] == 0
+        real_send = rt.client.send
+        rt.client.send = lambda kind, **kw: None if kind == "heartbeat" else real_send(kind, **kw)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3 and rt.engine_status()["fault_code"] != FAULT_CODES["heartbeat_lost"]:
+            time.sleep(0.01)
+        elapsed = time.monotonic() - t0
+        assert rt.engine_status()["fault_code"] == FAULT_CODES["heartbeat_lost"]
+        assert 0.15 < elapsed < 0.8  # the 0.3 s timeout (+ up to one heartbeat period already elapsed)
+        time.sleep(0.1)
+        assert (rt.history.last(20)["tau_cmd"] == 0.0).all()
+        rt.client.send = real_send
+        time.sleep(0.3)
+        assert rt.engine_status()["fault_code"] == FAULT_CODES["heartbeat_lost"]  # latched, heartbeat back or not
+        rt.stop_trial(source="test")
+        rt.reset_fault(source="test")
+        assert rt.fault is None

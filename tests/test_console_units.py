@@ -284,3 +284,22 @@ def test_replay_web_serves_on_loopback_and_stops_its_children(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_rig_like_plant_shows_mip_ahead_of_sac():
+    """Offline, with the live console's settings: the difference is large enough to see on screen."""
+    from backend.control import AccelParams
+    from console.engine_proc import ACCEL_CUTOFF_HZ
+    from sim.rig_like import RIG_LIKE_LEG, RIG_LIKE_SENSORS
+    from sim.scenarios import build_engine, metrics, run_trial
+
+    res = {}
+    for ctrl in ("sac", "mip"):
+        eng = build_engine(
+            controller=ctrl, leg=RIG_LIKE_LEG, sensors=RIG_LIKE_SENSORS, accel=AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ)
+        )
+        m = metrics(run_trial(eng, 6.0))
+        res[ctrl] = m
+        assert eng.plant.saturated_ticks == 0
+    assert res["mip"]["rmse_steady"] < 0.5 * res["sac"]["rmse_steady"]
+    assert res["mip"]["tau_h_rms_steady"] < res["sac"]["tau_h_rms_steady"]
