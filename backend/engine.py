@@ -96,11 +96,12 @@ class Engine:
         self.plant.start()
 
     def stop(self) -> None:
-        """Zero torque, drive off; idempotent."""
+        """Zero torque, drive off, release the plant; idempotent and never raises."""
+        self._write_safe()
         try:
-            self.plant.write(ZERO_COMMAND)
-        finally:
             self.plant.stop()
+        except Exception as exc:  # the plant's own stop already commands zero torque
+            self._note(exc)
 
     # -- one tick --------------------------------------------------------
     def _slewed_gains(self) -> Gains:
@@ -125,7 +126,7 @@ class Engine:
         try:
             state = self.plant.read(t, self.dt)
         except PlantFault as exc:
-            safety.trip("plant_fault", exc.reason)
+            safety.trip(exc.name, exc.reason)
             self._write_safe()
             self._advance()
             return ZERO_COMMAND
@@ -147,7 +148,7 @@ class Engine:
         try:
             self.plant.write(cmd)
         except PlantFault as exc:
-            safety.trip("plant_fault", exc.reason)
+            safety.trip(exc.name, exc.reason)
         except Exception as exc:
             self._note(exc)
             safety.trip("plant_fault", f"{type(exc).__name__}: {exc}")

@@ -18,11 +18,13 @@ __all__ = ["Plant", "PlantFault", "register_plant", "create_plant", "plant_names
 class PlantFault(RuntimeError):
     """The plant cannot be trusted any more (stale, corrupt, bus error).
 
-    The engine answers it with zero torque and a latched fault carrying ``reason``.
+    The engine answers it with zero torque and a latched fault ``name`` (a key of
+    ``backend.safety.FAULT_CODES``, e.g. ``"can_watchdog"``) carrying ``reason``.
     """
 
-    def __init__(self, reason: str) -> None:
+    def __init__(self, reason: str, name: str = "plant_fault") -> None:
         self.reason = reason
+        self.name = name
         super().__init__(reason)
 
 

@@ -345,7 +345,7 @@ def two_link_predictor_params(**overrides):
     up to ~0.04 rad by design, and the 1-DOF tolerances close the gate on it every cycle."""
     from backend.control import PredictorParams
 
-    base = dict(n_harmonics=12, gate_pos_floor=0.01, gate_vel_floor=0.15, gate_pred_k=10.0, gate_pred_vel=0.5)
+    base = dict(n_harmonics=12, gate_pos_floor=0.01, gate_vel_floor=0.15, gate_pred_k=10.0, gate_pred_vel=0.5, swing_only=True)
     base.update(overrides)
     return PredictorParams(**base)
 

@@ -143,7 +143,7 @@ FAULT_CASES = [
 @pytest.mark.parametrize("inject, reason", [c[1:] for c in FAULT_CASES], ids=[c[0] for c in FAULT_CASES])
 def test_each_injected_fault_gives_zero_torque_within_5_periods(channel, inject, reason):
     eng, plant, emu, rec = _run_fault(channel, inject)
-    assert eng.safety.fault == "plant_fault"
+    assert eng.safety.fault == reason  # the named fault, not a generic one
     assert eng.safety.fault_detail.startswith(reason), eng.safety.fault_detail
     assert eng.exceptions == 0, eng.last_error  # only PlantFaults, nothing escaped
     assert len(rec.by_tick) >= FAULT_AT + 60 - 1  # the recording went on: only the faulting tick is unpublished
@@ -176,7 +176,7 @@ def test_rig_estop_button(channel):
             emu.press_estop()
 
     eng, plant, emu, rec = _run_fault(channel, lambda e: None, on_tick=on_tick)
-    assert eng.safety.fault in ("plant_fault", "plant_status")
+    assert eng.safety.fault in ("can_estop", "plant_status")
     assert "estop" in eng.safety.fault_detail or "0x8" in eng.safety.fault_detail
     host, rig = _zero_latency(eng, emu, rec, FAULT_AT)
     assert host <= 5 and rig <= 5

@@ -65,8 +65,7 @@ class CanFault(PlantFault):
     """A PlantFault from the CAN rig; ``name`` is the reason's first word (a key of backend.safety.FAULT_CODES)."""
 
     def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.name = reason.split(":", 1)[0]
+        super().__init__(reason, name=reason.split(":", 1)[0])
 
 
 @dataclass(frozen=True)

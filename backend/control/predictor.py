@@ -75,6 +75,7 @@ class PredictorParams(Validated):
     gate_pred_vel: float = param(0.15, lo=0.0, hi=10.0, unit="rad/s", doc="gate: extra velocity tolerance of the prediction (DMP fit error)")
     gate_recover: float = param(0.05, lo=0.0, hi=2.0, unit="s", doc="gate: time to recover full authority")
     switch_period_change: float = param(0.03, lo=0.0, hi=1.0, doc="ilc: a gated cycle whose period changed by more than this fraction is a pattern switch (not learned from)")
+    swing_only: bool = param(False, doc="predictor torque in swing only (stance from the plantar sensor), as the paper's MIP")
     changeover: float = param(0.25, lo=0.0, hi=1.0, doc="blend newly learned weights in over this fraction of a gait cycle")
     min_period: float = param(0.2, lo=0.05, hi=10.0, unit="s", doc="shortest gait period accepted from the plantar sensor")
     max_period: float = param(5.0, lo=0.1, hi=20.0, unit="s", doc="longest gait period accepted")
@@ -153,6 +154,7 @@ class DmpPredictor:
         self._authority = 1.0
         self._e_hat = 0.0
         self._e_hat_ok = False
+        self._swing_w = 1.0
         self._pending = None
         self._started = False
         self.cycles_learned = 0
@@ -201,6 +203,13 @@ class DmpPredictor:
                 phi = osc.step(dt)
             th, dth = dmp.step(phi, osc.z, osc.ku, dt, osc.tau)
         authority = self._gate(state, phi, dt) if self.params.mode == "ilc" else 1.0
+        if self.params.swing_only:
+            # the paper's MIP acts in swing: fade out in stance, back in at toe-off (never a step)
+            rate = dt / self.params.gate_recover if self.params.gate_recover > 0 else 1.0
+            w = self._swing_w
+            w = max(0.0, w - rate) if state.stance else min(1.0, w + rate)
+            self._swing_w = w
+            authority = min(authority, w)  # recorded as applied, so learning stays consistent
         self._record(state, th, authority)
         return Prediction(phi=phi, omega=osc.omega, theta_hat=th, dtheta_hat=dth, authority=authority)
 
