@@ -30,7 +30,6 @@ from typing import Annotated, Any, Callable, Literal, Optional
 import numpy as np
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, WebSocket, WebSocketDisconnect, status
 from fastapi.encoders import jsonable_encoder
-from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 from pydantic_core import PydanticCustomError
@@ -40,7 +39,7 @@ from backend.gains import Gains
 from backend.params import ParameterError, allowed_text, check_value, spec
 from backend.telemetry import CommandError
 
-from .runtime import CONTROLLERS, PILOTS, PREDICTORS, Conflict, Event, Runtime
+from .runtime import Conflict, Event, Runtime
 
 __all__ = ["create_app", "get_runtime", "model_from_params", "GainsUpdate", "SimUpdate"]
 

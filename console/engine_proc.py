@@ -24,7 +24,6 @@ state can still be read from shared memory, then stops the plant and exits.
 from __future__ import annotations
 
 import collections
-import math
 import os
 import sys
 import threading
@@ -34,12 +33,12 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from backend.engine import Engine
-from backend.gains import Gains, GainStore
+from backend.gains import GainStore
 from backend.heartbeat import Heartbeat
 from backend.params import ParameterError
 from backend.plant import create_plant
 from backend.realtime import RealtimeClock, try_realtime
-from backend.safety import FAULT_CODES, Safety
+from backend.safety import Safety
 from backend.telemetry import MODE_CODES, CommandServer, SampleRing, StatusBlock
 from backend.types import Command, PlantState, Prediction
 

@@ -34,7 +34,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from backend.gains import GainChange, Gains, GainStore
+from backend.gains import GainChange, GainStore
 from backend.params import ParameterError, spec
 from backend.realtime import RATE_MAX, RATE_MIN
 from backend.safety import FAULT_CODES
@@ -42,7 +42,7 @@ from backend.telemetry import SAMPLE_DTYPE, CommandClient, CommandError, SampleR
 
 from .engine_proc import EngineConfig, TrialSpec
 
-__all__ = ["Runtime", "LiveStore", "Event", "RuntimeError_", "Conflict", "CONTROLLERS", "PILOTS", "PREDICTORS"]
+__all__ = ["Runtime", "LiveStore", "Event", "Conflict", "CONTROLLERS", "PILOTS", "PREDICTORS"]
 
 CONTROLLERS = ("mip", "sac")
 PILOTS = ("sine", "multi")
@@ -53,9 +53,6 @@ MODE_NAMES = {1: "mip", 2: "sac"}
 
 class Conflict(RuntimeError):
     """The request does not fit the current state (a trial is running, a fault is latched)."""
-
-
-RuntimeError_ = Conflict  # alias kept short for callers
 
 
 @dataclass(frozen=True)
