@@ -174,10 +174,10 @@ def parse_overrides(items: list[str], base: dict | None = None) -> dict:
     return out
 
 
-def run_trial(engine: Engine, duration: float, progress: Callable[[int], None] | None = None) -> TickLog:
-    """Run ``engine`` offline for ``duration`` seconds into a TickLog."""
+def run_trial(engine: Engine, duration: float, progress: Callable[[int], None] | None = None, *, log_type=None):
+    """Run ``engine`` offline for ``duration`` seconds into a TickLog (or ``log_type(capacity, plant)``)."""
     n = int(round(duration / engine.dt)) + 1
-    log = TickLog(n, engine.plant)
+    log = (log_type or TickLog)(n, engine.plant)
     user_sink = engine.sink
     if user_sink is None:
         engine.sink = log

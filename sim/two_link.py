@@ -436,24 +436,9 @@ def build_two_link_engine(
 
 def run_two_link(engine, duration: float, progress=None) -> TwoLinkLog:
     """Run ``engine`` offline (lockstep) for ``duration`` seconds into a TwoLinkLog."""
-    n = int(round(duration / engine.dt)) + 1
-    log = TwoLinkLog(n, engine.plant)
-    user = engine.sink
-    if user is None:
-        engine.sink = log
-    else:
-        def both(*a):
-            log(*a)
-            user(*a)
+    from .scenarios import run_trial
 
-        engine.sink = both
-    engine.start()
-    try:
-        engine.run_lockstep(n, progress)
-    finally:
-        engine.stop()
-        engine.sink = user
-    return log
+    return run_trial(engine, duration, progress, log_type=TwoLinkLog)
 
 
 def _stats(e: np.ndarray, th_h: np.ndarray, tau: np.ndarray) -> dict:

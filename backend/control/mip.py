@@ -14,9 +14,42 @@ from ..params import ParameterError
 from ..types import Command, PlantState, Prediction
 from .sac import AccelEstimator, AccelParams, LegModel
 
-__all__ = ["MipController", "CONTROLLER_MODES"]
+__all__ = ["MipController", "ModeBlend", "CONTROLLER_MODES"]
 
 CONTROLLER_MODES = ("mip", "sac")
+
+
+class ModeBlend:
+    """MIP <-> SAC selector whose weight on the predictor torque ramps over ``switch_time``.
+
+    Shared by the 1-DOF and the two-link controllers: a switch never steps the torque.
+    """
+
+    def __init__(self, mode: str, dt: float, switch_time: float) -> None:
+        self.dt = float(dt)
+        self.switch_time = float(switch_time)
+        self.weight = 1.0
+        self.set_mode(mode, immediate=True)
+
+    def set_mode(self, mode: str, *, immediate: bool = False) -> None:
+        if mode not in CONTROLLER_MODES:
+            raise ParameterError("controller", mode, "one of 'mip', 'sac'")
+        self.mode = mode
+        self.target = 1.0 if mode == "mip" else 0.0
+        if immediate:
+            self.weight = self.target
+
+    def reset(self) -> None:
+        self.weight = self.target
+
+    def advance(self) -> float:
+        """This tick's weight (0: SAC, 1: MIP)."""
+        w, target = self.weight, self.target
+        if w != target:
+            s = self.dt / self.switch_time if self.switch_time > 0 else 1.0
+            w = min(target, w + s) if target > w else max(target, w - s)
+            self.weight = w
+        return w
 
 
 class MipController:
@@ -51,35 +84,27 @@ class MipController:
             raise ParameterError("accel.source", "implicit", "'measured' unless the plant's true J and B are given (simulation only)")
         self.plant_J, self.plant_B = plant_J, plant_B
         self.accel = AccelEstimator(self.accel_params, dt)
-        self._mode_w = 1.0
-        self.set_mode(mode, immediate=True)
+        self.blend = ModeBlend(mode, dt, switch_time)
 
     @property
     def name(self) -> str:
-        return self.mode
+        return self.blend.mode
+
+    @property
+    def mode(self) -> str:
+        return self.blend.mode
 
     def set_mode(self, mode: str, *, immediate: bool = False) -> None:
         """Switch to "mip" or "sac"; the predictor torque is blended over ``switch_time``."""
-        if mode not in CONTROLLER_MODES:
-            raise ParameterError("controller", mode, "one of 'mip', 'sac'")
-        self.mode = mode
-        self._mode_target = 1.0 if mode == "mip" else 0.0
-        if immediate:
-            self._mode_w = self._mode_target
+        self.blend.set_mode(mode, immediate=immediate)
 
     def reset(self) -> None:
         self.accel.reset()
-        self._mode_w = self._mode_target
+        self.blend.reset()
 
     def step(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
         th, dth = state.theta, state.dtheta
-        # mode blend (no torque step on a switch)
-        w = self._mode_w
-        if w != self._mode_target:
-            stepw = self.dt / self.switch_time if self.switch_time > 0 else 1.0
-            w = min(self._mode_target, w + stepw) if self._mode_target > w else max(self._mode_target, w - stepw)
-            self._mode_w = w
-        a = w * pred.authority
+        a = self.blend.advance() * pred.authority  # no torque step on a mode switch
         # eq. 6: tau_hat_h = k_s (theta_hat_h - theta) + k_d (dtheta_hat_h - dtheta)
         tau_hat = 0.0 if a == 0.0 else a * (gains.k_s * (pred.theta_hat - th) + gains.k_d * (pred.dtheta_hat - dth))
         m = self.model

@@ -29,6 +29,7 @@ from ..params import ParameterError
 from ..types import Command, PlantState, Prediction
 from .dmp import DmpParams
 from .predictor import DmpPredictor, PredictorParams
+from .mip import ModeBlend
 from .sac import AccelEstimator, AccelParams
 from .two_link_model import TwoLinkParams, joint_terms
 
@@ -80,33 +81,27 @@ class TwoLinkController:
         self.accel = AccelEstimator(self.accel_params, self.dt)
         self._B_hat = np.array([model.B1, model.B2])
         self._B = None if plant is None else np.array([plant.B1, plant.B2])
-        self._mode_w = 1.0
-        self.set_mode(mode, immediate=True)
+        self.blend = ModeBlend(mode, self.dt, self.switch_time)
 
     @property
     def name(self) -> str:
-        return self.mode
+        return self.blend.mode
+
+    @property
+    def mode(self) -> str:
+        return self.blend.mode
 
     def set_mode(self, mode: str, *, immediate: bool = False) -> None:
-        if mode not in ("mip", "sac"):
-            raise ParameterError("controller", mode, "one of 'mip', 'sac'")
-        self.mode = mode
-        self._mode_target = 1.0 if mode == "mip" else 0.0
-        if immediate:
-            self._mode_w = self._mode_target
+        self.blend.set_mode(mode, immediate=immediate)
 
     def reset(self) -> None:
         self.accel.reset()
-        self._mode_w = self._mode_target
+        self.blend.reset()
 
     def step(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
         x = np.asarray(state.theta, dtype=float)
         dx = np.asarray(state.dtheta, dtype=float)
-        w = self._mode_w
-        if w != self._mode_target:
-            s = self.dt / self.switch_time if self.switch_time > 0 else 1.0
-            w = min(self._mode_target, w + s) if self._mode_target > w else max(self._mode_target, w - s)
-            self._mode_w = w
+        w = self.blend.advance()
         if w == 0.0:
             tau_hat = np.zeros(2)
         else:
