@@ -36,7 +36,8 @@ PLOTTED = {
     "torques": ("tau_h", "tau_hat_h", "tau_c", "tau_cmd"),
     "state": ("phi", "authority", "fault", "gait_event", "mode", "period_err"),
 }
-"""Ring fields recorded every tick, by entity root."""
+"""Ring fields recorded every tick: entity ``/<root>`` holds one Scalars instance per field, in this order
+(``period_err`` in µs).  :func:`read_scalars` addresses them as ``/<root>/<field>``."""
 
 _COLORS = {
     "theta_h": (120, 120, 120),
@@ -104,9 +105,8 @@ class TrialRecorder:
         rec = self.rec
         rec.log(ENTITY["info"], rr.TextDocument("```json\n" + json.dumps(meta, indent=2, default=str) + "\n```", media_type=rr.MediaType.MARKDOWN), static=True)
         for root, names in PLOTTED.items():
-            for n in names:
-                color = _COLORS.get(n)
-                rec.log(f"/{root}/{n}", rr.SeriesLines(names=n, colors=[color] if color else None), static=True)
+            colors = [_COLORS.get(n, (127, 127, 127)) for n in names]
+            rec.log(f"/{root}", rr.SeriesLines(names=list(names), colors=colors), static=True)
         legs = ENTITY["legs"]
         rec.log(legs, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         strip = [[0.0, 0.0, 0.0], [0.0, 0.0, -L]]
@@ -157,10 +157,10 @@ class TrialRecorder:
     def _send(self, b: np.ndarray) -> None:
         rec = self.rec
         idx = [rr.TimeColumn("time", duration=b["t"]), rr.TimeColumn("tick", sequence=b["tick"])]
-        for root, names in PLOTTED.items():
-            for n in names:
-                y = b[n] * 1e6 if n == "period_err" else b[n]
-                rec.send_columns(f"/{root}/{n}", indexes=idx, columns=rr.Scalars.columns(scalars=y))
+        n_rows = len(b)
+        for root, names in PLOTTED.items():  # one entity per plot, one instance per signal: ~2.5x smaller files
+            y = np.stack([b[n] * 1e6 if n == "period_err" else b[n] for n in names], axis=1)
+            rec.send_columns(f"/{root}", indexes=idx, columns=rr.Scalars.columns(scalars=y).partition([len(names)] * n_rows))
         # decimated leg poses and the interaction-torque arrow
         sel = (b["tick"] % self._every) == 0
         if np.any(sel):
@@ -292,27 +292,41 @@ def salvage_rrd(path: str | os.PathLike) -> tuple[Path, int]:
 
 
 def read_scalars(path: str | os.PathLike, entities: Iterable[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """(tick, value) arrays per entity path from an .rrd (salvaging a truncated file first)."""
+    """(tick, value) arrays per signal from an .rrd (salvaging a truncated file first).
+
+    Args:
+        entities: ``/<root>/<field>`` names, e.g. ``/angles/theta`` (see :data:`PLOTTED`),
+            or any entity holding one scalar per row.
+    """
     import warnings
 
     from rerun.chunk import RrdReader
 
     readable, _ = salvage_rrd(path)
-    want = set(entities)
+    want = list(entities)
+    where: dict[str, tuple[str, int]] = {}
+    for e in want:
+        root, _, field = e.rstrip("/").rpartition("/")
+        names = PLOTTED.get(root.lstrip("/"))
+        where[e] = (root, names.index(field)) if names and field in names else (e, 0)
+    paths = {p for p, _ in where.values()}
     acc: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {e: [] for e in want}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "no footer" on a file whose writer was killed
         for ch in RrdReader(str(readable)).stream():
-            if ch.entity_path not in want or ch.is_static:
+            if ch.entity_path not in paths or ch.is_static:
                 continue
             rb = ch.to_record_batch()
             names = rb.schema.names
             if "tick" not in names or "Scalars:scalars" not in names:
                 continue
             ticks = np.asarray(rb.column(names.index("tick")).to_numpy(zero_copy_only=False)).astype(np.int64)
-            vals = rb.column(names.index("Scalars:scalars")).to_pylist()
-            y = np.array([v[0] if v else np.nan for v in vals], dtype=float)
-            acc[ch.entity_path].append((ticks, y))
+            rows = rb.column(names.index("Scalars:scalars")).to_pylist()
+            for e, (p, k) in where.items():
+                if p != ch.entity_path:
+                    continue
+                y = np.array([r[k] if r is not None and len(r) > k else np.nan for r in rows], dtype=float)
+                acc[e].append((ticks, y))
     out = {}
     for e, parts in acc.items():
         if parts:
