@@ -26,7 +26,12 @@ def trial_blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(name="legs", origin=ENTITY["legs"]),
+                rrb.Spatial3DView(
+                    name="legs",
+                    origin=ENTITY["legs"],
+                    # looking along +y at the swing plane (x-z), z up, as the viser view
+                    eye_controls=rrb.EyeControls3D(position=(0.0, -1.6, -0.25), look_target=(0.0, 0.0, -0.25), eye_up=(0.0, 0.0, 1.0)),
+                ),
                 rrb.TextLogView(name="gain changes and events", origin=ENTITY["log"]),
                 row_shares=[3, 2],
             ),

@@ -71,9 +71,14 @@ def run(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     if args.web and not args.open:
         env["BROWSER"] = "true"  # the viewer would open a browser otherwise
+    def _term(signum, frame) -> None:  # SIGTERM too must stop the viewer's process group
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _term)
     try:
         proc = subprocess.Popen(cmd, env=env, start_new_session=True)
     except FileNotFoundError:
+        signal.signal(signal.SIGTERM, previous)
         print("mipexo replay: the `rerun` command is missing (pip install rerun-sdk)", file=sys.stderr)
         return 2
     if args.web:
@@ -91,4 +96,5 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         _stop_group(proc)
+        signal.signal(signal.SIGTERM, previous)
     return 0

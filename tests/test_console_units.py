@@ -277,6 +277,7 @@ def test_replay_web_serves_on_loopback_and_stops_its_children(tmp_path):
         for line in out.splitlines():
             if f":{web} " in line or f":{grpc} " in line:
                 assert "127.0.0.1" in line, line
+        proc.send_signal(signal.SIGTERM)  # as a service manager would stop it
         proc.wait(15)
         time.sleep(0.5)
         left = subprocess.run(["pgrep", "-f", f"--web-viewer-port {web}"], capture_output=True, text=True).stdout.strip()
