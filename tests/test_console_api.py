@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import time
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -240,3 +241,24 @@ def test_view_follows_the_trial_without_errors(rt, client):
         client.post("/api/trials/current/stop")
         client.put("/api/gains", json={"k_d": 10.0})
         view.close()
+
+
+def test_switching_mip_to_sac_mid_trial_has_no_torque_jump(client, rt):
+    _ensure_idle(client)
+    client.post("/api/trials", json={"controller": "mip"})
+    try:
+        time.sleep(2.2)  # past the first learned gait cycle: the predictor has authority
+        assert client.put("/api/controller", json={"controller": "sac"}).status_code == 200
+        time.sleep(0.5)
+        h = rt.history.last(2500)
+        h = h[h["trial"] == rt.trial["number"]]
+        i = int(np.argmax(h["mode"] == 2))
+        assert i > 100 and h["mode"][i - 1] == 1
+        d = np.abs(np.diff(h["tau_cmd"]))
+        around = d[i - 5 : i + 5].max()
+        elsewhere = np.percentile(np.concatenate([d[: i - 20], d[i + 20 :]]), 99)
+        assert around <= elsewhere, (around, elsewhere)  # no step beyond the command's own tick-to-tick variation
+        assert np.all(h["mode"][i:] == 2)
+    finally:
+        client.post("/api/trials/current/stop")
+        client.put("/api/controller", json={"controller": "mip"})
