@@ -39,7 +39,10 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
     if not os.path.exists(CHROMIUM):
-        pytest.skip(f"no Chromium at {CHROMIUM} (Debian: apt-get install chromium)")
+        msg = f"no Chromium at {CHROMIUM} (Debian: apt-get install chromium; .ci/run installs it)"
+        if os.environ.get("CI"):  # in CI the browser test must run, not skip
+            pytest.fail(msg)
+        pytest.skip(msg)
     from console.api import ApiServerThread, create_app
     from console.runtime import Runtime
     from console.view import ConsoleView
