@@ -4,7 +4,8 @@ One :class:`Runtime` per console.  The API and the viser view both talk to it
 (and only to it), so sliders and HTTP share one gain store and see the same
 trial.  Threads:
 
-* the **pump** thread (every ``pump_period``): sends the heartbeat, drains the
+* the **heartbeat** thread: one heartbeat to the engine every 100 ms.
+* the **pump** thread (every ``pump_period``): drains the
   ring into the history buffer and the trial recorder, flushes the recorder
   (~100 ms), reads the engine status, turns fault changes into events and
   measures the slider->engine latency (gain command sent -> first tick that
@@ -242,6 +243,8 @@ class Runtime:
         self.reader = self.ring.reader()
         self._pump = threading.Thread(target=self._pump_loop, name="mipexo-pump", daemon=True)
         self._pump.start()
+        self._beat = threading.Thread(target=self._heartbeat_loop, name="mipexo-heartbeat", daemon=True)
+        self._beat.start()
         deadline = time.monotonic() + timeout
         while True:
             try:
@@ -648,21 +651,22 @@ class Runtime:
         return p
 
     # -- pump --------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        """Every 100 ms, in its own thread: recorder I/O in the pump must not starve the engine's watchdog."""
+        while not self._stop.wait(0.1):
+            try:
+                self.client.send("heartbeat")
+            except CommandError:
+                pass
+
     def _pump_loop(self) -> None:
         mono = time.monotonic
-        last_hb = 0.0
         last_flush = mono()
         last_status = 0.0
         lost_seen = 0
-        client, reader = self.client, self.reader
+        reader = self.reader
         while not self._stop.is_set():
             now = mono()
-            if now - last_hb >= 0.1:
-                try:
-                    client.send("heartbeat")
-                except CommandError:
-                    pass
-                last_hb = now
             recs = reader.poll()
             lost = reader.lost - lost_seen
             lost_seen = reader.lost
