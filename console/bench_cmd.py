@@ -90,9 +90,10 @@ def offline(repeat: int = 5) -> dict:
 def run(args: argparse.Namespace) -> int:
     doc: dict = {}
     if args.live:
-        from console.bench_live import run_live
+        from console.bench_live import format_live, run_live
 
         doc["live"] = run_live(args)
+        print(format_live(doc["live"]))
     if args.can:
         from console.bench_can import run_can
 

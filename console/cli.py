@@ -12,7 +12,7 @@ import sys
 
 # subcommand -> module defining ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
-    "serve": ("console.serve_cmd", "run the operator console (engine + viser + API)"),
+    "serve": ("console.serve_cmd", "run the operator console (engine process + viser view + HTTP API), 127.0.0.1 by default"),
     "simulate": ("console.simulate_cmd", "run one offline trial and write a CSV (and .rrd)"),
     "reproduce": ("console.reproduce_cmd", "reproduce the paper's Table 1 (or Table 2 with --hualex)"),
     "bench": ("console.bench_cmd", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),

@@ -224,6 +224,11 @@ class RhythmicDmp:
         second = np.asarray(ku, dtype=float) if self.p.features == "zu" else np.full_like(z, math.sqrt(self.p.E0))
         return np.stack([z, second], axis=-1)
 
+    @property
+    def tables(self) -> tuple[list, list]:
+        """The tabulated forcing coefficients (a, b) of the current weights."""
+        return self._ta, self._tb
+
     def _retabulate(self) -> None:
         psi = self._psi_grid
         coef = psi @ self.w / psi.sum(axis=1, keepdims=True)  # (T+1, 2)
@@ -232,15 +237,20 @@ class RhythmicDmp:
         self._tb = coef[:, 1].tolist()
         self._scale = self.p.table_size / TWO_PI
 
-    def set_weights(self, w: np.ndarray, changeover: int = 0) -> None:
+    def set_weights(self, w: np.ndarray, changeover: int = 0, tables: tuple[list, list] | None = None) -> None:
         """Replace the weights, blending the forcing term from old to new over ``changeover`` steps.
 
         A blend instead of a switch: a step in f is a step in theta_hat' and in
-        the eq. 6 torque the pilot feels.
+        the eq. 6 torque the pilot feels.  ``tables`` are the forcing tables of
+        ``w`` if already computed (by a learning worker: re-tabulating costs
+        ~0.4 ms, too much for the control thread).
         """
         old = (self._ta, self._tb)
         self.w = np.array(w, dtype=float)
-        self._retabulate()
+        if tables is None:
+            self._retabulate()
+        else:
+            self._ta, self._tb = tables
         if changeover > 0:
             self._old, self._mix, self._mix_rate = old, 0.0, 1.0 / changeover
 

@@ -297,7 +297,7 @@ class DmpPredictor:
         # blend small (learning) changes in; after a gated cycle the predictor has no
         # authority anyway, and a slow blend from a stale pattern would pull the pilot
         changeover = 0 if result.gated else int(self.params.changeover * self.osc.period / self.dt)
-        self.dmp.set_weights(result.weights, changeover=changeover)
+        self.dmp.set_weights(result.weights, changeover=changeover, tables=result.tables)
         if result.gated:
             # start the transformation system on the new cycle (no authority: no torque step)
             # at an event this tick integrates eq. 2 up to phase 0: start from the previous tick's phase
@@ -321,6 +321,7 @@ class _LearnResult:
     resid: tuple[float, float]
     seconds: float
     gated: bool
+    tables: tuple[list, list]
 
 
 class _LearnJob:
@@ -380,7 +381,7 @@ class _LearnJob:
         res_vel = _robust_sigma(dpat - pat_vel)
         change = float(np.max(np.abs(pat - self.prev_pattern)))
         gated = bool(np.mean(auth) < 0.5)
-        return _LearnResult(self.dmp.w, target, pat, pat_vel, change, (res_pos, res_vel), time.perf_counter() - t_start, gated)
+        return _LearnResult(self.dmp.w, target, pat, pat_vel, change, (res_pos, res_vel), time.perf_counter() - t_start, gated, self.dmp.tables)
 
 
 def _robust_sigma(x: np.ndarray) -> float:
