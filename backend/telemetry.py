@@ -33,6 +33,11 @@ from .types import SAMPLE_FIELDS
 
 __all__ = [
     "SAMPLE_DTYPE",
+    "JOINTS",
+    "JOINT_FIELDS",
+    "JOINT_COLUMNS",
+    "GAIT_COLUMNS",
+    "ONE_DOF_TAIL",
     "STATUS_FIELDS",
     "SampleRing",
     "RingReader",
@@ -43,23 +48,47 @@ __all__ = [
     "attach_shm",
 ]
 
+JOINTS: tuple[str, ...] = ("hip", "knee")
+"""Joint names of the multi-joint (two-link) leg, in array order."""
+
+JOINT_FIELDS: tuple[str, ...] = ("theta_h", "theta", "theta_hat", "tau_h", "tau_hat_h", "tau_c", "tau_cmd", "authority")
+"""Per-joint quantities of a multi-joint record; column ``<field>_<joint>`` (as the two-link CSV)."""
+
+JOINT_COLUMNS: tuple[str, ...] = tuple(f"{f}_{j}" for j in JOINTS for f in JOINT_FIELDS)
+"""``theta_h_hip, theta_hip, ..., authority_hip, theta_h_knee, ...`` (NaN in 1-DOF records)."""
+
+GAIT_COLUMNS: tuple[str, ...] = ("gait_phase", "stance", "speed")
+"""Pilot's gait phase in [0, 2 pi) from its heel strike (simulated pilot; NaN otherwise), foot
+contact (1 stance, 0 swing), walking speed (m/s; NaN without a walking pilot)."""
+
 SAMPLE_DTYPE = np.dtype(
     [("tick", "<i8"), ("mono", "<f8")]
     + [(f, "<f8") for f in SAMPLE_FIELDS]
     + [("gain_seq", "<i8"), ("mode", "<i4"), ("trial", "<i4"), ("period_err", "<f8")]
+    + [(f, "<f8") for f in JOINT_COLUMNS + GAIT_COLUMNS]
+    + [("n_joints", "<i4"), ("_pad", "<i4")]
 )
-"""One record per engine tick.
+"""One record per engine tick (one layout for every leg).
 
 ``tick``: tick index within the trial (0, 1, ...); ``mono``: ``time.monotonic()``
 when the record was written (CLOCK_MONOTONIC, comparable across processes);
 then :data:`backend.types.SAMPLE_FIELDS`; ``gain_seq``: sequence number of the
 newest gain command the engine had applied; ``mode``: 1 MIP, 2 SAC (0 unknown);
 ``trial``: trial number; ``period_err``: lateness of this tick's wake-up (s).
+
+Then the multi-joint part: :data:`JOINT_COLUMNS` and :data:`GAIT_COLUMNS`, and
+``n_joints`` (1: the 1-DOF leg, 2: the two-link leg).  A 1-DOF record has NaN
+in the per-joint columns (:data:`ONE_DOF_TAIL`); a two-link record carries the
+**hip** in the scalar columns (``theta``, ``tau_h``, ...) as well, so that
+1-DOF readers still see a meaningful joint, and ``authority`` is the hip's.
 """
+
+ONE_DOF_TAIL: tuple = (float("nan"),) * (len(JOINT_COLUMNS) + len(GAIT_COLUMNS)) + (1, 0)
+"""The multi-joint part of a 1-DOF record (append to the 1-DOF fields)."""
 
 MODE_CODES = {"mip": 1, "sac": 2}
 
-_MAGIC = 0x6D69706578_6F01  # "mipexo", version 1
+_MAGIC = 0x6D69706578_6F02  # "mipexo", version 2 (per-joint columns)
 _HDR = 8  # int64 header words: magic, capacity, write count, record size, 4 spare
 
 
@@ -355,11 +384,16 @@ class CommandClient:
 
 
 class CommandServer:
-    """Engine side of the command channel: a daemon thread that answers requests.
+    """Engine side of the command channel: a receiving thread and a worker thread.
+
+    The receiving thread reads the pipe and handles heartbeats itself; requests
+    go to the worker thread, one at a time, in order.  A slow request (building
+    a trial: ~0.5-1 s for the two-link leg) therefore never delays a heartbeat
+    past the watchdog's timeout.
 
     Args:
         rx: connection commands arrive on.
-        tx: connection replies go out on.
+        tx: connection replies go out on (written by the worker thread only).
         handler: ``msg -> dict`` (extra reply fields); raise any exception to refuse.
         on_heartbeat: called for each heartbeat message.
         on_closed: called once when the console side is gone (EOF).
@@ -374,13 +408,18 @@ class CommandServer:
         on_heartbeat: Callable[[], None],
         on_closed: Callable[[str], None],
     ) -> None:
+        import queue
+
         self._rx, self._tx = rx, tx
         self._handler = handler
         self._on_heartbeat = on_heartbeat
         self._on_closed = on_closed
+        self._requests: "queue.SimpleQueue[dict | None]" = queue.SimpleQueue()
         self.thread = threading.Thread(target=self._serve, name="engine-commands", daemon=True)
+        self.worker = threading.Thread(target=self._work, name="engine-command-worker", daemon=True)
 
     def start(self) -> None:
+        self.worker.start()
         self.thread.start()
 
     def _serve(self) -> None:
@@ -389,11 +428,18 @@ class CommandServer:
                 msg = self._rx.recv()
             except (EOFError, OSError):
                 self._on_closed("console pipe closed")
+                self._requests.put(None)
                 return
-            kind = msg.get("kind")
-            if kind == "heartbeat":
+            if msg.get("kind") == "heartbeat":
                 self._on_heartbeat()
                 continue
+            self._requests.put(msg)
+
+    def _work(self) -> None:
+        while True:
+            msg = self._requests.get()
+            if msg is None:
+                return
             try:
                 extra = self._handler(msg) or {}
                 reply = {"id": msg.get("id"), "ok": True, **extra}

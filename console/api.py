@@ -37,9 +37,9 @@ from starlette.requests import HTTPConnection
 
 from backend.gains import Gains
 from backend.params import ParameterError, allowed_text, check_value, spec
-from backend.telemetry import CommandError
+from backend.telemetry import GAIT_COLUMNS, JOINT_COLUMNS, CommandError
 
-from .runtime import Conflict, Event, Runtime
+from .runtime import Conflict, Event, Runtime, SimKnobs
 
 __all__ = ["create_app", "get_runtime", "model_from_params", "GainsUpdate", "SimUpdate"]
 
@@ -93,9 +93,7 @@ GainsUpdate = model_from_params(Gains, "GainsUpdate")
 
 
 def _sim_model():
-    from sim.rig_like import SimLive
-
-    return model_from_params(SimLive, "SimUpdate")
+    return model_from_params(SimKnobs, "SimUpdate")
 
 
 SimUpdate = _sim_model()
@@ -107,8 +105,22 @@ class TrialStart(BaseModel):
     model_config = ConfigDict(extra="forbid")
     controller: Optional[Literal["mip", "sac"]] = Field(None, description="MIP or SAC")
     plant: Optional[str] = Field(None, description="plant registry name; must be the console's plant (e.g. 'sim')")
-    pilot: Optional[Literal["sine", "multi"]] = Field(None, description="pilot trajectory (simulated plant)")
+    pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the two-link leg")
     predictor: Optional[Literal["ilc", "paper"]] = Field(None, description="interaction predictor")
+    leg: Optional[Literal["1dof", "two-link"]] = Field(None, description="which leg (default: the console's, `mipexo serve --leg`)")
+    speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))
+
+    @field_validator("speed", mode="before")
+    @classmethod
+    def _check_speed(cls, v):
+        if v is None:
+            return v
+        try:
+            return check_value("SimKnobs", "speed", dict(spec(SimKnobs))["speed"], v)
+        except ParameterError as exc:
+            raise PydanticCustomError(
+                "param_range", "{field} = {value} is not allowed: must be {allowed}", {"field": exc.field, "value": exc.value, "allowed": exc.allowed}
+            ) from None
 
 
 class ControllerSet(BaseModel):
@@ -230,7 +242,7 @@ def put_sim(rt: RT, body: SimUpdate) -> dict:  # type: ignore[valid-type]
 
 @gains_router.get("/gains/schema", summary="Allowed ranges of gains and simulation knobs")
 def get_gain_schema() -> dict:
-    from sim.rig_like import SimLive
+    SimLive = SimKnobs
 
     def one(cls):
         return {n: {k: md.get(k) for k in ("lo", "hi", "lo_open", "hi_open", "unit", "doc", "default")} for n, md in spec(cls) if md.get("live")}
@@ -238,7 +250,7 @@ def get_gain_schema() -> dict:
     return {"gains": one(Gains), "sim": one(SimLive)}
 
 
-@trials_router.post("/trials", status_code=201, summary="Start a trial (controller, plant, pilot)")
+@trials_router.post("/trials", status_code=201, summary="Start a trial (controller, plant, pilot, leg, walking speed)")
 def post_trial(rt: RT, body: TrialStart) -> dict:
     try:
         return _clean(rt.start_trial(**body.model_dump(exclude_none=True), source="api"))
@@ -307,11 +319,15 @@ def get_recording(rt: RT, rec_id: str):
 
 
 SAMPLE_KEYS = ("tick", "mono", "t", "theta_h", "theta", "theta_hat", "tau_h", "tau_hat_h", "tau_c", "tau_cmd", "phi", "authority", "fault", "mode", "trial", "gain_seq")
+JOINT_KEYS = ("n_joints", *JOINT_COLUMNS, *GAIT_COLUMNS)
+"""Extra keys of a two-link sample (``n_joints`` = 2): ``theta_h_hip`` ... ``authority_knee``, ``gait_phase``, ``stance``, ``speed``.
+In a two-link sample the 1-DOF keys carry the hip."""
 
 
 def sample_json(rec) -> dict:
     out = {}
-    for k in SAMPLE_KEYS:
+    keys = SAMPLE_KEYS + JOINT_KEYS if int(rec["n_joints"]) == 2 else SAMPLE_KEYS
+    for k in keys:
         v = rec[k].item()
         if isinstance(v, float) and not math.isfinite(v):
             v = None
@@ -344,7 +360,7 @@ async def telemetry(ws: WebSocket, rate: float = 50.0):
     rt.subscribe(on_event)
     last_n = 0
     try:
-        await ws.send_text(json.dumps({"type": "hello", "rate": rate, "fields": list(SAMPLE_KEYS)}))
+        await ws.send_text(json.dumps({"type": "hello", "rate": rate, "fields": list(SAMPLE_KEYS), "joint_fields": list(JOINT_KEYS)}))
         next_t = loop.time()
         while True:
             while not queue.empty():

@@ -39,13 +39,16 @@ from backend.params import ParameterError
 from backend.plant import create_plant
 from backend.realtime import RealtimeClock, try_realtime
 from backend.safety import Safety
-from backend.telemetry import MODE_CODES, CommandServer, SampleRing, StatusBlock
+from backend.telemetry import MODE_CODES, ONE_DOF_TAIL, CommandServer, SampleRing, StatusBlock
 from backend.types import Command, PlantState, Prediction
 
-__all__ = ["EngineConfig", "TrialSpec", "main", "ACCEL_CUTOFF_HZ"]
+__all__ = ["EngineConfig", "TrialSpec", "main", "ACCEL_CUTOFF_HZ", "LEGS"]
 
 ACCEL_CUTOFF_HZ = 50.0
 """Low-pass on the measured acceleration of eq. 7 in live trials (a rig filters it; see sim/rig_like.py)."""
+
+LEGS = ("1dof", "two-link")
+"""Legs the engine can run: the 1-DOF knee (sim.scenarios) and the HUALEX two-link leg (sim.two_link)."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class TrialSpec:
     sim: dict = field(default_factory=dict)
     gains: dict = field(default_factory=dict)
     gain_seq: int = 0
+    leg: str = "1dof"
+    """"1dof" or "two-link" (the HUALEX leg walking with the gait pilot, sim.two_link)."""
 
 
 class _Sink:
@@ -115,7 +120,83 @@ class _Sink:
                 h.trial,
                 h.clock.last_err,
             )
+            + ONE_DOF_TAIL
         )
+
+
+class _TwoLinkSink:
+    """Engine sink of the two-link leg: the hip in the scalar columns, both joints in the per-joint ones.
+
+    Per tick: a few ``tolist()`` calls and one tuple (~10 µs); the pilot's gait
+    phase is one bisect + a few multiplications.
+    """
+
+    __slots__ = ("ring", "host", "truth_of", "pilot", "mono")
+
+    def __init__(self, ring: SampleRing, host: "EngineHost", plant) -> None:
+        self.ring = ring
+        self.host = host
+        self.truth_of = plant if hasattr(plant, "truth") else None
+        self.pilot = getattr(plant, "pilot", None) if hasattr(getattr(plant, "pilot", None), "phase") else None
+        self.mono = time.monotonic
+
+    def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
+        h = self.host
+        tr = self.truth_of.truth if self.truth_of is not None else state
+        th_h, th, th_hat, tau_h = _pair(tr.theta_h), _pair(tr.theta), _pair(pred.theta_hat), _pair(tr.tau_h)
+        tau_hat, tau_c, tau, auth = _pair(cmd.tau_hat_h), _pair(cmd.tau_c), _pair(cmd.tau), _pair(pred.authority)
+        pil = self.pilot
+        if pil is not None:
+            gait_phase = pil.phase(state.t) % _TWO_PI
+            speed = pil.speed
+        else:
+            gait_phase = speed = _NAN
+        stance = 1.0 if (tr.stance if hasattr(tr, "stance") else state.stance) else 0.0
+        dth_h, dth, dth_hat = _pair(tr.dtheta_h), _pair(tr.dtheta), _pair(pred.dtheta_hat)
+        self.ring.publish(
+            (
+                h.engine.ticks,
+                self.mono(),
+                state.t,
+                th_h[0],
+                dth_h[0],
+                th[0],
+                dth[0],
+                th_hat[0],
+                dth_hat[0],
+                tau_h[0],
+                tau_hat[0],
+                tau_c[0],
+                tau[0],
+                pred.phi,
+                auth[0],
+                state.gait_event,
+                fault,
+                h.gain_seq,
+                h.mode_code,
+                h.trial,
+                h.clock.last_err,
+                th_h[0], th[0], th_hat[0], tau_h[0], tau_hat[0], tau_c[0], tau[0], auth[0],
+                th_h[1], th[1], th_hat[1], tau_h[1], tau_hat[1], tau_c[1], tau[1], auth[1],
+                gait_phase,
+                stance,
+                speed,
+                2,
+                0,
+            )
+        )
+
+
+_NAN = float("nan")
+_TWO_PI = 2.0 * 3.141592653589793
+
+
+def _pair(v) -> tuple[float, float]:
+    """(hip, knee) floats of a per-joint value (an array of shape (2,), or a scalar for both)."""
+    if isinstance(v, (int, float)):
+        return (float(v), float(v))
+    a = v.tolist()
+    return (a[0], a[1])
 
 
 class EngineHost:
@@ -204,8 +285,16 @@ class EngineHost:
         return {"mode": mode}
 
     def cmd_sim(self, msg: dict) -> dict:
-        """Live simulation knobs: k_c, k_b (plant coupling), amplitude, omega (pilot)."""
+        """Live simulation knobs: k_c, k_b (plant coupling), amplitude, omega (sine pilot), speed (gait pilot)."""
         values = dict(msg["values"])
+        eng = self.engine
+        speed = values.get("speed")
+        pilot = getattr(getattr(eng, "plant", None), "pilot", None) if eng is not None else None
+        walking = pilot is not None and hasattr(pilot, "set_speed")
+        if speed is not None and walking and hasattr(pilot, "_table"):
+            # the pattern of a new speed is an FFT + table (~3 ms): build it here, in the
+            # command thread, so that set_speed in the control thread only looks it up (~0.2 ms)
+            pilot._table(float(speed))
 
         def apply() -> dict:
             eng = self.engine
@@ -223,6 +312,9 @@ class EngineHost:
             if pil and hasattr(plant.pilot, "set"):
                 plant.pilot.set(plant.truth.t, **pil)
                 applied += list(pil)
+            if speed is not None and hasattr(plant.pilot, "set_speed"):
+                plant.pilot.set_speed(float(speed), plant.truth.t)
+                applied.append("speed")
             return {"applied": applied}
 
         return self._in_loop(apply)
@@ -254,12 +346,16 @@ class EngineHost:
         return {"trial": trial, "mono": t0, "dt": self.dt}
 
     def _build(self, spec: TrialSpec) -> Engine:
+        if spec.leg == "two-link":
+            return self._build_two_link(spec)
+        if spec.leg != "1dof":
+            raise ParameterError("leg", spec.leg, "one of " + ", ".join(map(repr, LEGS)))
         from backend.control import AccelParams
         from sim.pilots import MultiPilot
         from sim.rig_like import LivePilot, SimLive, preset
         from sim.scenarios import build_engine
 
-        sim = SimLive(**spec.sim) if spec.sim else SimLive()
+        sim = SimLive.from_dict({k: v for k, v in spec.sim.items() if k in SimLive.__dataclass_fields__}) if spec.sim else SimLive()
         leg, sensors = preset(spec.preset)
         leg = leg.replace(k_c=sim.k_c, k_b=sim.k_b)
         if spec.plant == "sim":
@@ -286,6 +382,48 @@ class EngineHost:
         engine.safety = self.safety  # one latch across trials
         engine.sink = _Sink(self.ring, self, plant)
         self._warm_up(spec, leg, sensors)
+        return engine
+
+    def _build_two_link(self, spec: TrialSpec) -> Engine:
+        """The HUALEX leg walking with the gait pilot (docs/HUALEX.md's simulation: uniform rods, ideal sensors)."""
+        from sim.gait import GaitParams, GaitPilot
+        from sim.two_link import build_two_link_engine, two_link_dmp_params, two_link_predictor_params
+
+        if spec.plant != "sim":
+            raise ParameterError("plant", spec.plant, "'sim' for the two-link leg (no two-link rig plant yet)")
+        if spec.pilot != "gait":
+            raise ParameterError("pilot", spec.pilot, "'gait' for the two-link leg")
+        sim = dict(spec.sim)
+        speed = float(sim.get("speed", 1.0))
+        model_error = float(sim.get("model_error", 0.2))
+
+        def make(pilot, learn_async=None):
+            eng = build_two_link_engine(
+                controller=spec.controller,
+                pilot=pilot,
+                model_error=model_error,
+                gains=self.store if learn_async is not None else None,
+                predictor=two_link_predictor_params(mode=spec.predictor),
+                dmp=two_link_dmp_params(features="paper" if spec.predictor == "paper" else "zu"),
+                dt=self.dt,
+            )
+            leg = eng.plant.leg.replace(k_c=float(sim.get("k_c", eng.plant.leg.k_c)), k_b=float(sim.get("k_b", eng.plant.leg.k_b)))
+            eng.plant.leg = leg
+            if learn_async is not None:
+                for j in eng.predictor.joints:  # per-joint learning off the control thread
+                    j.learn_async = learn_async
+            return eng
+
+        engine = make(GaitPilot(GaitParams(speed=speed)), self.learn_pool.submit)
+        engine.safety = self.safety  # one latch across trials
+        engine.sink = _TwoLinkSink(self.ring, self, engine.plant)
+        try:  # warm-up: past the first learned gait cycle, offline (see _warm_up)
+            warm = make(GaitPilot(GaitParams(speed=speed)))
+            warm.start()
+            warm.run_lockstep(int(1.2 * warm.plant.pilot.period() / self.dt) + 50)
+            warm.stop()
+        except Exception:
+            pass
         return engine
 
     def _warm_up(self, spec: TrialSpec, leg, sensors) -> None:

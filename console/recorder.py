@@ -29,7 +29,7 @@ import rerun as rr
 
 from .blueprint import ENTITY, trial_blueprint
 
-__all__ = ["TrialRecorder", "salvage_rrd", "read_scalars", "PLOTTED"]
+__all__ = ["TrialRecorder", "salvage_rrd", "read_scalars", "PLOTTED", "PLOTTED_TWO_LINK"]
 
 PLOTTED = {
     "angles": ("theta_h", "theta", "theta_hat"),
@@ -38,6 +38,18 @@ PLOTTED = {
 }
 """Ring fields recorded every tick: entity ``/<root>`` holds one Scalars instance per field, in this order
 (``period_err`` in µs).  :func:`read_scalars` addresses them as ``/<root>/<field>``."""
+
+PLOTTED_TWO_LINK = {
+    "hip/angles": ("theta_h_hip", "theta_hip", "theta_hat_hip"),
+    "hip/torques": ("tau_h_hip", "tau_hat_h_hip", "tau_c_hip", "tau_cmd_hip"),
+    "knee/angles": ("theta_h_knee", "theta_knee", "theta_hat_knee"),
+    "knee/torques": ("tau_h_knee", "tau_hat_h_knee", "tau_c_knee", "tau_cmd_knee"),
+    "gait": ("gait_phase", "stance", "speed", "authority_hip", "authority_knee"),
+    "state": PLOTTED["state"],
+}
+"""What a two-link trial records every tick instead of :data:`PLOTTED` (the scalar columns carry
+the hip there, already in ``/hip/*``): per-joint angles and torques named like the CSV, the gait
+(pilot's phase in rad, foot contact, walking speed, predictor authority per joint) and the engine state."""
 
 _COLORS = {
     "theta_h": (120, 120, 120),
@@ -48,6 +60,13 @@ _COLORS = {
     "tau_c": (44, 160, 44),
     "tau_cmd": (31, 119, 180),
 }
+
+
+def _quat_about_axis(axis, theta: np.ndarray) -> np.ndarray:
+    """xyzw quaternions of rotations by ``theta`` about the unit ``axis``."""
+    h = 0.5 * np.nan_to_num(theta)
+    s = np.sin(h)
+    return np.stack([axis[0] * s, axis[1] * s, axis[2] * s, np.cos(h)], axis=1)
 
 
 def _quat_about_y(theta: np.ndarray) -> np.ndarray:
@@ -69,6 +88,8 @@ class TrialRecorder:
         leg_length: drawn leg length (m).
         leg_rate: rate of the 3D leg poses (Hz).
         dt: control period (s), to decimate the leg poses.
+        leg: "1dof" (:data:`PLOTTED`, one link) or "two-link" (:data:`PLOTTED_TWO_LINK`,
+            thigh and shank drawn from ``assets/urdf/leg_two_link.urdf``).
     """
 
     def __init__(
@@ -80,12 +101,22 @@ class TrialRecorder:
         leg_length: float = 0.43,
         leg_rate: float = 50.0,
         dt: float = 1e-3,
+        leg: str = "1dof",
     ) -> None:
+        if leg not in ("1dof", "two-link"):
+            raise ValueError(f"leg = {leg!r}: must be '1dof' or 'two-link'")
+        self.leg = leg
+        self.plotted = PLOTTED_TWO_LINK if leg == "two-link" else PLOTTED
+        self.geom = None
+        if leg == "two-link":
+            from .two_link_view import read_leg_geometry
+
+            self.geom = read_leg_geometry()
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.trial_id = trial_id
         self.rec = rr.RecordingStream("mipexo", recording_id=trial_id)
-        self.rec.save(str(self.path), default_blueprint=trial_blueprint())
+        self.rec.save(str(self.path), default_blueprint=trial_blueprint(leg))
         self._lock = threading.Lock()
         self._pending: list[np.ndarray] = []
         self._every = max(1, int(round(1.0 / (leg_rate * dt))))
@@ -104,14 +135,19 @@ class TrialRecorder:
     def _log_static(self, meta: dict, L: float) -> None:
         rec = self.rec
         rec.log(ENTITY["info"], rr.TextDocument("```json\n" + json.dumps(meta, indent=2, default=str) + "\n```", media_type=rr.MediaType.MARKDOWN), static=True)
-        for root, names in PLOTTED.items():
-            colors = [_COLORS.get(n, (127, 127, 127)) for n in names]
+        for root, names in self.plotted.items():
+            colors = [_COLORS.get(n.removesuffix("_hip").removesuffix("_knee"), (127, 127, 127)) for n in names]
             rec.log(f"/{root}", rr.SeriesLines(names=list(names), colors=colors), static=True)
         legs = ENTITY["legs"]
         rec.log(legs, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         strip = [[0.0, 0.0, 0.0], [0.0, 0.0, -L]]
         for name, color, radius in (("pilot", (150, 150, 150, 120), 0.012), ("exo", (31, 119, 180, 255), 0.02), ("pred", (255, 127, 14, 150), 0.01)):
-            rec.log(f"{legs}/{name}", rr.LineStrips3D([strip], colors=[color], radii=[radius]), static=True)
+            if self.geom is None:
+                rec.log(f"{legs}/{name}", rr.LineStrips3D([strip], colors=[color], radii=[radius]), static=True)
+            else:  # thigh in the hip frame, shank in the knee frame (nested transforms)
+                g = self.geom
+                rec.log(f"{legs}/{name}", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, -g.thigh_length]]], colors=[color], radii=[radius]), static=True)
+                rec.log(f"{legs}/{name}/knee", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, -g.shank_length]]], colors=[color], radii=[radius]), static=True)
         rec.log(f"{legs}/hip", rr.Points3D([[0.0, 0.0, 0.0]], radii=[0.03], colors=[(60, 60, 60)]), static=True)
 
     # -- per-tick data ---------------------------------------------------------
@@ -158,7 +194,7 @@ class TrialRecorder:
         rec = self.rec
         idx = [rr.TimeColumn("time", duration=b["t"]), rr.TimeColumn("tick", sequence=b["tick"])]
         n_rows = len(b)
-        for root, names in PLOTTED.items():  # one entity per plot, one instance per signal: ~2.5x smaller files
+        for root, names in self.plotted.items():  # one entity per plot, one instance per signal: ~2.5x smaller files
             y = np.stack([b[n] * 1e6 if n == "period_err" else b[n] for n in names], axis=1)
             rec.send_columns(f"/{root}", indexes=idx, columns=rr.Scalars.columns(scalars=y).partition([len(names)] * n_rows))
         # decimated leg poses and the interaction-torque arrow
@@ -167,6 +203,9 @@ class TrialRecorder:
             d = b[sel]
             didx = [rr.TimeColumn("time", duration=d["t"]), rr.TimeColumn("tick", sequence=d["tick"])]
             legs = ENTITY["legs"]
+            if self.geom is not None:
+                self._send_two_link_legs(d, didx)
+                return
             for name, field in (("pilot", "theta_h"), ("exo", "theta"), ("pred", "theta_hat")):
                 rec.send_columns(f"{legs}/{name}", indexes=didx, columns=rr.Transform3D.columns(quaternion=_quat_about_y(d[field])))
             # arrow at the exoskeleton's link, along +theta, length 0.02 m per N·m
@@ -177,6 +216,20 @@ class TrialRecorder:
             tang = np.stack([-np.cos(th), np.zeros_like(th), np.sin(th)], axis=1)
             vec = tang * (0.02 * np.nan_to_num(d["tau_h"]))[:, None]
             rec.send_columns(f"{legs}/tau_h", indexes=didx, columns=rr.Arrows3D.columns(origins=origins, vectors=vec, colors=np.tile([214, 39, 40, 255], (len(d), 1))))
+
+    def _send_two_link_legs(self, d: np.ndarray, didx: list) -> None:
+        """Hip rotation on ``/legs/<leg>``, knee offset and rotation on ``/legs/<leg>/knee`` (URDF axes)."""
+        g = self.geom
+        legs = ENTITY["legs"]
+        n = len(d)
+        knee_at = np.tile(np.asarray(g.knee_offset, dtype=float), (n, 1))
+        for name, field in (("pilot", "theta_h"), ("exo", "theta"), ("pred", "theta_hat")):
+            self.rec.send_columns(f"{legs}/{name}", indexes=didx, columns=rr.Transform3D.columns(quaternion=_quat_about_axis(g.hip_axis, d[f"{field}_hip"])))
+            self.rec.send_columns(
+                f"{legs}/{name}/knee",
+                indexes=didx,
+                columns=rr.Transform3D.columns(translation=knee_at, quaternion=_quat_about_axis(g.knee_axis, d[f"{field}_knee"])),
+            )
 
     # -- events ----------------------------------------------------------------
     def log_text(self, text: str, *, t: float | None = None, level: str = "INFO", entity: str = "events") -> None:
@@ -307,7 +360,7 @@ def read_scalars(path: str | os.PathLike, entities: Iterable[str]) -> dict[str, 
     where: dict[str, tuple[str, int]] = {}
     for e in want:
         root, _, field = e.rstrip("/").rpartition("/")
-        names = PLOTTED.get(root.lstrip("/"))
+        names = PLOTTED.get(root.lstrip("/")) or PLOTTED_TWO_LINK.get(root.lstrip("/"))
         where[e] = (root, names.index(field)) if names and field in names else (e, 0)
     paths = {p for p, _ in where.values()}
     acc: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {e: [] for e in want}

@@ -36,20 +36,40 @@ from typing import Any, Callable
 import numpy as np
 
 from backend.gains import GainChange, GainStore
-from backend.params import ParameterError, spec
+from backend.params import ParameterError, param, spec
 from backend.realtime import RATE_MAX, RATE_MIN
 from backend.safety import FAULT_CODES
 from backend.telemetry import SAMPLE_DTYPE, CommandClient, CommandError, SampleRing, StatusBlock
 
-from .engine_proc import EngineConfig, TrialSpec
+from .engine_proc import LEGS, EngineConfig, TrialSpec
 
-__all__ = ["Runtime", "LiveStore", "Event", "Conflict", "CONTROLLERS", "PILOTS", "PREDICTORS"]
+__all__ = ["Runtime", "LiveStore", "Event", "Conflict", "SimKnobs", "CONTROLLERS", "PILOTS", "PREDICTORS", "LEGS", "TWO_LINK_MODEL_ERROR"]
 
 CONTROLLERS = ("mip", "sac")
 PILOTS = ("sine", "multi")
+"""Pilots of the 1-DOF leg; the two-link leg always walks with the gait pilot ("gait")."""
 PREDICTORS = ("ilc", "paper")
+TWO_LINK_MODEL_ERROR = 0.2
+"""Initial model error of a console started with ``--leg two-link`` (the HUALEX study's default, docs/HUALEX.md)."""
 FAULT_NAMES = {v: k for k, v in FAULT_CODES.items()}
 MODE_NAMES = {1: "mip", 2: "sac"}
+
+
+def _sim_knobs_class():
+    from sim.rig_like import SimLive
+
+    @dataclass(frozen=True)
+    class SimKnobs(SimLive):
+        """The simulation knobs of the console: :class:`sim.rig_like.SimLive` plus the walking speed."""
+
+        speed: float = param(1.0, lo=0.4, hi=1.2, unit="m/s", doc="walking speed of the gait pilot (two-link leg); cadence follows (sim.gait), blended in over 1 s", live=True)
+
+    SimKnobs.__module__ = __name__
+    SimKnobs.__qualname__ = "SimKnobs"
+    return SimKnobs
+
+
+SimKnobs = _sim_knobs_class()
 
 
 class Conflict(RuntimeError):
@@ -152,6 +172,7 @@ class Runtime:
         record: record trials from the start.
         heartbeat_timeout: engine goes safe after this long without a heartbeat (s).
         history_s: seconds of samples kept for plots.
+        leg: the default leg of trials, "1dof" or "two-link" (a trial may ask for the other).
     """
 
     def __init__(
@@ -167,10 +188,13 @@ class Runtime:
         history_s: float = 12.0,
         pump_period: float = 0.01,
         orphan_grace: float = 3.0,
+        leg: str = "1dof",
     ) -> None:
+        if leg not in LEGS:
+            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
         if not (isinstance(rate, (int, float)) and RATE_MIN <= rate <= RATE_MAX):
             raise ParameterError("rate", rate, f"in [{RATE_MIN:g}, {RATE_MAX:g}] Hz")
-        from sim.rig_like import SimLive, preset as _preset
+        from sim.rig_like import preset as _preset
 
         _preset(preset)  # validates the name
         self.plant = plant
@@ -184,7 +208,8 @@ class Runtime:
         self.pump_period = pump_period
         self.orphan_grace = orphan_grace
         self.gains = GainStore()
-        self.sim = LiveStore(SimLive())
+        self.leg = leg
+        self.sim = LiveStore(SimKnobs(model_error=TWO_LINK_MODEL_ERROR) if leg == "two-link" else SimKnobs())
         self.controller = "mip"
         self.pilot = "sine"
         self.predictor = "ilc"
@@ -370,17 +395,34 @@ class Runtime:
         plant: str | None = None,
         pilot: str | None = None,
         predictor: str | None = None,
+        leg: str | None = None,
+        speed: float | None = None,
         source: str = "api",
     ) -> dict:
-        """Start a trial; raises Conflict if one is running or a fault is latched, ParameterError on bad names."""
+        """Start a trial; raises Conflict if one is running or a fault is latched, ParameterError on bad names.
+
+        ``leg`` ("1dof" or "two-link", default: the console's) picks the leg; the
+        two-link leg walks with the gait pilot at ``speed`` (m/s, default: the
+        simulation knob ``speed``, which this sets).
+        """
+        leg = leg or self.leg
+        if leg not in LEGS:
+            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
         controller = controller or self.controller
-        pilot = pilot or self.pilot
+        if leg == "two-link":
+            if pilot not in (None, "gait"):
+                raise ParameterError("pilot", pilot, "'gait' for the two-link leg")
+            pilot = "gait"
+        else:
+            pilot = pilot or self.pilot
         predictor = predictor or self.predictor
         plant = plant or self.plant
         if controller not in CONTROLLERS:
             raise ParameterError("controller", controller, "one of " + ", ".join(map(repr, CONTROLLERS)))
-        if pilot not in PILOTS:
+        if leg == "1dof" and pilot not in PILOTS:
             raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, PILOTS)))
+        if leg == "two-link" and plant != "sim":
+            raise ParameterError("leg", leg, "'1dof' with this plant (the two-link leg is simulated only)")
         if predictor not in PREDICTORS:
             raise ParameterError("predictor", predictor, "one of " + ", ".join(map(repr, PREDICTORS)))
         if plant != self.plant:
@@ -391,6 +433,8 @@ class Runtime:
             fault = self.fault
             if fault is not None:
                 raise Conflict(f"fault {fault!r} is latched: reset it first")
+            if speed is not None and float(speed) != self.sim.current.speed:
+                self.sim.update(source, speed=float(speed))  # validated; an event, logged below in the recording
             no = self._trial_no + 1
             trial_id = f"{time.strftime('%Y%m%d-%H%M%S')}-trial{no:03d}-{controller}"
             plant_kwargs = dict(self.plant_kwargs)
@@ -408,6 +452,7 @@ class Runtime:
                 sim=self.sim.current.to_dict(),
                 gains=self.gains.current.to_dict(),
                 gain_seq=self._gain_seq,
+                leg=leg,
             )
             self._trial = {
                 "id": trial_id,
@@ -416,6 +461,7 @@ class Runtime:
                 "pilot": pilot,
                 "predictor": predictor,
                 "plant": plant,
+                "leg": leg,
                 "preset": self.preset if plant == "sim" else None,
                 "started": time.time(),
                 "rate": self.rate,
@@ -437,8 +483,11 @@ class Runtime:
                         pass
                 raise Conflict(str(exc)) from exc
             self._trial_no = no
-            self.controller, self.pilot, self.predictor = controller, pilot, predictor
-            self._emit(Event(time.time(), "trial", source, f"trial {trial_id} started ({controller}, {pilot} pilot, {plant})", {"id": trial_id}))
+            self.controller, self.predictor = controller, predictor
+            if leg == "1dof":
+                self.pilot = pilot
+            walk = f" at {self.sim.current.speed:g} m/s" if leg == "two-link" else ""
+            self._emit(Event(time.time(), "trial", source, f"trial {trial_id} started ({controller}, {leg} leg, {pilot} pilot{walk}, {plant})", {"id": trial_id, "leg": leg}))
             return dict(self._trial)
 
     def _trial_meta(self) -> dict:
@@ -447,7 +496,17 @@ class Runtime:
         meta = dict(self._trial or {})
         meta["gains"] = self.gains.current.to_dict()
         meta["sim"] = self.sim.current.to_dict()
-        if self.plant == "sim":
+        if meta.get("leg") == "two-link":
+            from sim.gait import GaitParams
+            from sim.two_link import TwoLinkParams
+
+            s = self.sim.current
+            meta["leg"] = "two-link"
+            meta["leg_params"] = TwoLinkParams().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
+            meta["sensors"] = "ideal (docs/HUALEX.md)"
+            meta["pilot_params"] = GaitParams(speed=s.speed).to_dict()
+            meta["model_error"] = s.model_error
+        elif self.plant == "sim":
             leg, sensors = _preset(self.preset)
             meta["leg"] = leg.replace(k_c=self.sim.current.k_c, k_b=self.sim.current.k_b).to_dict()
             meta["sensors"] = sensors.to_dict()
@@ -470,7 +529,7 @@ class Runtime:
             from sim.rig_like import preset as _preset
 
             leg_length = _preset(self.preset)[0].length
-        rec = TrialRecorder(path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length)
+        rec = TrialRecorder(path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length, leg=t.get("leg", "1dof"))
         rec.log_initial_gains({**self.gains.current.to_dict(), **self.sim.current.to_dict()}, t=self._latest_t())
         self._rec_trial = t["number"]
         self._recorder = rec
@@ -511,6 +570,20 @@ class Runtime:
     @property
     def last_trial(self) -> dict | None:
         return self._last_trial
+
+    @property
+    def active_leg(self) -> str:
+        """The leg on screen: the running trial's, else the last trial's, else the console's default."""
+        t = self._trial or self._last_trial
+        return t.get("leg", "1dof") if t else self.leg
+
+    def set_leg(self, leg: str, *, source: str = "api") -> None:
+        """The default leg of the next trial (not while a trial runs)."""
+        if leg not in LEGS:
+            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
+        if leg == "two-link" and self.plant != "sim":
+            raise ParameterError("leg", leg, "'1dof' with this plant (the two-link leg is simulated only)")
+        self.leg = leg
 
     def set_controller(self, mode: str, *, source: str = "api") -> None:
         """MIP <-> SAC, also during a trial (the controller blends, no torque jump)."""
@@ -597,6 +670,7 @@ class Runtime:
             "pilot": self.pilot,
             "plant": self.plant,
             "preset": self.preset if self.plant == "sim" else None,
+            "leg": self.active_leg,
             "trial": self.trial,
             "trial_time": st.get("trial_t", 0.0) if self._trial is not None else 0.0,
             "record": self.record,

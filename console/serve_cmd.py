@@ -12,6 +12,7 @@ __all__ = ["add_arguments", "run", "parse_plant_args"]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", default="sim", help="plant registry name (default: sim, the simulated leg)")
     p.add_argument("--preset", default="rig_like", choices=("rig_like", "paper"), help="simulated leg: rig_like (human-scale, sensor effects) or paper (light bar, ideal sensors)")
+    p.add_argument("--leg", default="1dof", choices=("1dof", "two-link"), help="leg of the trials: 1dof (the knee) or two-link (the HUALEX hip + knee leg walking with the gait pilot, simulated plant only); a trial may ask for the other (default: 1dof)")
     p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="extra plant constructor argument (repeatable; VALUE parsed as JSON when it can be)")
     p.add_argument("--can-interface", default=None, help="with --plant can: python-can interface (e.g. remote, socketcan, virtual)")
     p.add_argument("--can-channel", default=None, help="with --plant can: python-can channel (e.g. ws://127.0.0.1:54701/, can0)")
@@ -63,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
             rate=args.rate,
             recordings=args.recordings,
             preset=args.preset,
+            leg=getattr(args, "leg", "1dof"),
             record=not args.no_record,
             heartbeat_timeout=args.heartbeat_timeout,
         )
@@ -83,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  API docs:       http://{args.host}:{args.api_port}/docs", flush=True)
         print(f"  telemetry (WS): ws://{args.host}:{args.api_port}/api/telemetry", flush=True)
         print(f"  recordings:     {rt.recordings.resolve()}", flush=True)
-        print(f"  engine:         pid {info.get('pid')}, {args.rate:g} Hz, {info.get('rt')} ({info.get('rt_detail')}), plant {args.plant}" + (f" ({args.preset})" if args.plant == "sim" else ""), flush=True)
+        print(f"  engine:         pid {info.get('pid')}, {args.rate:g} Hz, {info.get('rt')} ({info.get('rt_detail')}), plant {args.plant}" + (f" ({args.preset})" if args.plant == "sim" else "") + f", {rt.leg} leg", flush=True)
         print(f"  shared memory:  {rt.ring.name} {rt.status_block.name}", flush=True)
         print("Ctrl-C stops.", flush=True)
         server.run()

@@ -133,6 +133,11 @@ class TwoLinkLegsHandle:
                 self._hips[name].wxyz = _quat(g.hip_axis, float(x[0]))
                 self._knees[name].wxyz = _quat(g.knee_axis, float(x[1]))
 
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide all three legs (a frame's visibility hides its children)."""
+        for h in self._hips.values():
+            h.visible = bool(visible)
+
     def remove(self) -> None:
         for h in (*self._knees.values(), *self._hips.values()):
             h.remove()
@@ -157,11 +162,18 @@ def add_two_link_legs(server, urdf: str | Path = URDF_PATH, *, prefix: str = "/t
 class TwoLinkGuiHandle:
     """Walking-speed slider, gait readout and per-joint plots."""
 
-    def __init__(self, speed, readout, plots: dict, torque_plot) -> None:
+    def __init__(self, speed, readout, plots: dict, torque_plot, folder=None) -> None:
         self.speed = speed
         self.readout = readout
         self.plots = plots
         self.torque_plot = torque_plot
+        self.folder = folder
+
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the walking folder and the per-joint plots."""
+        for h in (self.folder, *self.plots.values(), self.torque_plot):
+            if h is not None:
+                h.visible = bool(visible)
 
     def update(self, cols: dict, *, phi: float | None = None, stance: bool | None = None) -> None:
         """Refresh plots from columns ``t``, ``theta_h_hip``, ``theta_hip``, ``theta_hat_hip``, ``tau_h_hip``, ... (decimated already)."""
@@ -190,7 +202,7 @@ def add_two_link_gui(server, *, on_speed: Callable[[float], None] | None = None,
     from sim.gait import SPEED_RANGE
 
     gui = server.gui
-    with gui.add_folder("Walking (two-link)"):
+    with gui.add_folder("Walking (two-link)") as folder:
         sl = gui.add_slider("walking speed (m/s)", min=max(0.4, SPEED_RANGE[0]), max=min(1.2, SPEED_RANGE[1]), step=0.05, initial_value=speed, hint="pilot's walking speed; cadence follows (sim.gait)")
         readout = gui.add_markdown("**gait** —")
     if on_speed is not None:
@@ -220,4 +232,4 @@ def add_two_link_gui(server, *, on_speed: Callable[[float], None] | None = None,
         legend=uplot.Legend(show=True),
         aspect=1.6,
     )
-    return TwoLinkGuiHandle(sl, readout, plots, torque)
+    return TwoLinkGuiHandle(sl, readout, plots, torque, folder)

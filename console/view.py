@@ -10,6 +10,12 @@ update at lower rates.  viser is never touched from the engine process.
 Sliders and the API share the runtime's gain store: a change from any source
 is an event, and the view sets every slider to the store's value, so all
 browser clients and the API agree.
+
+Two legs: with the simulated plant the view also builds the two-link HUALEX
+leg (:mod:`console.two_link_view`: pilot, exoskeleton and predicted legs from
+the URDF, per-joint plots, gait phase / stance readout, walking-speed slider)
+and shows whichever leg the running (or last) trial drives
+(:attr:`Runtime.active_leg`), hiding the other one.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import viser.uplot as uplot
 from backend.gains import Gains
 from backend.params import ParameterError, spec
 
-from .runtime import CONTROLLERS, PILOTS, Conflict, Event, Runtime
+from .runtime import CONTROLLERS, LEGS, PILOTS, Conflict, Event, Runtime
 
 __all__ = ["ConsoleView"]
 
@@ -50,6 +56,16 @@ LABELS = {
     "model_error": "model error",
     "amplitude": "pilot amplitude (rad)",
     "omega": "pilot ω (rad/s)",
+    "speed": "walking speed (m/s)",
+}
+
+TWO_LINK_ONLY = ("speed",)
+"""Simulation knobs with their own control in the two-link folder (not in *Simulation*)."""
+
+CAMERAS = {
+    # leg: (position, look_at)
+    "1dof": ((0.15, -1.3, -0.15), (0.0, 0.0, -0.3)),
+    "two-link": ((0.2, -2.3, -0.35), (0.0, 0.0, -0.5)),
 }
 
 
@@ -97,6 +113,12 @@ class ConsoleView:
         self._status_every = max(1, round(fps / 4.0))
         self.plot_rate = 25.0
         """Points per second in the plots."""
+        self.two_legs = None
+        """The two-link legs (:class:`console.two_link_view.TwoLinkLegsHandle`; simulated plant only)."""
+        self.two_gui = None
+        """The two-link folder and plots (:class:`console.two_link_view.TwoLinkGuiHandle`)."""
+        self.shown_leg: str | None = None
+        """The leg the view shows now ("1dof" or "two-link")."""
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> "ConsoleView":
@@ -104,6 +126,7 @@ class ConsoleView:
         self.port = self.server.get_port()
         self._build_scene()
         self._build_gui()
+        self._show_leg(self.rt.active_leg)
         self.rt.subscribe(self._on_event)
         self._thread = threading.Thread(target=self._loop, name="mipexo-view", daemon=True)
         self._thread.start()
@@ -151,9 +174,12 @@ class ConsoleView:
                 receive_shadow=False,
             )
             self.legs[name] = frame
+        if self.rt.plant == "sim":
+            from .two_link_view import add_two_link_legs
+
+            self.two_legs = add_two_link_legs(self.server, prefix="/two_link")
         cam = self.server.initial_camera
-        cam.position = (0.15, -1.3, -0.15)
-        cam.look_at = (0.0, 0.0, -0.3)
+        cam.position, cam.look_at = CAMERAS[self.rt.active_leg]
         cam.up = (0.0, 0.0, 1.0)
         # the torque arrow rides on the exoskeleton link: in the link's frame +theta is -x
         self._arm = 0.7 * L
@@ -204,7 +230,8 @@ class ConsoleView:
 
         with gui.add_folder("Trial"):
             self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
-            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next trial")
+            self.leg = gui.add_dropdown("Leg", LEGS if rt.plant == "sim" else ("1dof",), initial_value=rt.leg, hint="leg of the next trial: 1dof (knee) or two-link (hip + knee, walking)")
+            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next 1-DOF trial (the two-link leg walks)")
             self.start_btn = gui.add_button("Start trial", color="green")
             self.stop_btn = gui.add_button("Stop trial")
             self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
@@ -217,23 +244,74 @@ class ConsoleView:
                 if md.get("live"):
                     self._add_slider(name, md, rt.gains)
         if rt.plant == "sim":
-            from sim.rig_like import SimLive
-
             with gui.add_folder("Simulation"):
-                for name, md in spec(SimLive):
-                    if md.get("live"):
+                for name, md in spec(type(rt.sim.current)):
+                    if md.get("live") and name not in TWO_LINK_ONLY:
                         self._add_slider(name, md, rt.sim)
+            self._build_two_link_gui()
         self.message = gui.add_markdown("")
         with gui.add_folder("Events", expand_by_default=False):
             self.events_md = gui.add_markdown("")
         self.controller.on_update(self._on_controller)
         self.pilot.on_update(self._on_pilot)
-        self.start_btn.on_click(lambda e: self._guard(lambda: rt.start_trial(controller=self.controller.value, pilot=self.pilot.value, source=self._who(e))))
+        self.leg.on_update(self._on_leg)
+        self.start_btn.on_click(lambda e: self._guard(lambda: rt.start_trial(**self._trial_choice(), source=self._who(e))))
         self.stop_btn.on_click(lambda e: self._guard(lambda: rt.stop_trial(source=self._who(e))))
         self.estop_btn.on_click(lambda e: self._guard(lambda: rt.estop(source=self._who(e))))
         self.reset_btn.on_click(lambda e: self._guard(lambda: rt.reset_fault(source=self._who(e))))
         self.record.on_update(self._on_record)
         self.mark_btn.on_click(lambda e: self._guard(lambda: rt.mark(self.note.value, source=self._who(e))))
+
+    def _build_two_link_gui(self) -> None:
+        """The two-link folder (walking-speed slider, gait readout) and per-joint plots, from console.two_link_view."""
+        from .two_link_view import add_two_link_gui
+
+        rt = self.rt
+        self.two_gui = add_two_link_gui(self.server, speed=float(rt.sim.current.speed), window=self.window)
+        sl = self.two_gui.speed
+        self.sliders["speed"] = sl
+
+        @sl.on_update
+        def _(event) -> None:
+            if event.client is None:  # set by the view itself (a change from elsewhere)
+                return
+            v = round(float(sl.value), 6)
+            if rt.sim.current.speed == v:
+                return
+            try:
+                rt.sim.update("slider", speed=v)
+            except ParameterError as exc:
+                self._say(f"**rejected:** {exc}")
+                sl.value = float(rt.sim.current.speed)
+
+    def _trial_choice(self) -> dict:
+        leg = self.leg.value
+        if leg == "two-link":
+            return {"controller": self.controller.value, "leg": leg}
+        return {"controller": self.controller.value, "pilot": self.pilot.value, "leg": leg}
+
+    def _show_leg(self, leg: str) -> None:
+        """Show the 1-DOF or the two-link leg with its plots; hide the other."""
+        if leg == self.shown_leg:
+            return
+        two = leg == "two-link" and self.two_legs is not None
+        with self.server.atomic():
+            for frame in self.legs.values():
+                frame.visible = not two
+            self.angle_plot.visible = not two
+            self.torque_plot.visible = not two
+            if self.two_legs is not None:
+                self.two_legs.set_visible(two)
+            if self.two_gui is not None:
+                self.two_gui.set_visible(two)
+        if self.shown_leg is not None:  # a leg switch: point every client's camera at it
+            pos, look = CAMERAS["two-link" if two else "1dof"]
+            for client in self.server.get_clients().values():
+                try:
+                    client.camera.position, client.camera.look_at = pos, look
+                except Exception:
+                    pass
+        self.shown_leg = "two-link" if two else "1dof"
 
     def _add_slider(self, name: str, md: dict, store) -> None:
         lo, hi, step = _slider_range(md)
@@ -278,6 +356,11 @@ class ConsoleView:
             return
         self._guard(lambda: self.rt.set_pilot(self.pilot.value, source=self._who(event)))
 
+    def _on_leg(self, event) -> None:
+        if event.client is None:
+            return
+        self._guard(lambda: self.rt.set_leg(self.leg.value, source=self._who(event)))
+
     def _on_record(self, event) -> None:
         if event.client is None:
             return
@@ -294,6 +377,7 @@ class ConsoleView:
         elif ev.kind in ("controller", "trial"):
             self.controller.value = self.rt.controller
             self.pilot.value = self.rt.pilot
+            self.leg.value = self.rt.active_leg if self.rt.plant == "sim" else "1dof"
         elif ev.kind == "record":
             self.record.value = self.rt.record
         self._events_dirty = True
@@ -318,8 +402,19 @@ class ConsoleView:
 
     def _frame(self, k: int) -> None:
         rt = self.rt
+        self._show_leg(rt.active_leg)
         last = rt.history.last(1)
-        if len(last):
+        two = self.shown_leg == "two-link"
+        if len(last) and two:
+            r = last[0]
+            if int(r["n_joints"]) == 2:
+                self.two_legs.update(
+                    (float(r["theta_h_hip"]), float(r["theta_h_knee"])),
+                    (float(r["theta_hip"]), float(r["theta_knee"])),
+                    (float(r["theta_hat_hip"]), float(r["theta_hat_knee"])),
+                )
+                self.frames += 1
+        elif len(last):
             r = last[0]
             th = float(r["theta"])
             tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
@@ -351,6 +446,13 @@ class ConsoleView:
             return
         step = max(1, int(rt.rate / self.plot_rate))
         h = h[::step]
+        if self.shown_leg == "two-link":
+            h = h[h["n_joints"] == 2]
+            if len(h) >= 2:
+                r = h[-1]
+                phase = float(r["gait_phase"]) if math.isfinite(float(r["gait_phase"])) else float(r["phi"])
+                self.two_gui.update(h, phi=phase, stance=bool(r["stance"] > 0.5))
+            return
         t = h["t"]
         nan = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
         self.angle_plot.data = (t, nan(h["theta_h"]), nan(h["theta"]), nan(h["theta_hat"]))
@@ -364,7 +466,7 @@ class ConsoleView:
         rec = st["recording"]
         lines = [
             f"**loop** {loop['rate_hz']:.1f} Hz of {loop['rate_set_hz']:.0f} · p99 error {loop['p99_us']:.0f} µs · overruns {loop['overruns']} · {loop['realtime'] or '?'}",
-            f"**fault** {'🔴 ' + fault.upper() + ' (latched)' if fault else '🟢 none'} · **controller** {st['controller'].upper()}",
+            f"**fault** {'🔴 ' + fault.upper() + ' (latched)' if fault else '🟢 none'} · **controller** {st['controller'].upper()} · **leg** {st.get('leg', '1dof')}",
             f"**trial** {trial['id'] + ' · ' + format(st['trial_time'], '.1f') + ' s' if trial else '—'}",
             f"**recording** {rec['id'] + '.rrd · ' + str(rec['ticks_kept']) + ' ticks, ' + str(rec['ticks_lost']) + ' lost' if rec else ('armed' if st['record'] else 'off')}",
         ]
