@@ -150,3 +150,36 @@ def test_estop_button_latches_fault(page, console):
     while time.time() < deadline and httpx.get(api.url + "/api/status").json()["fault"] is not None:
         time.sleep(0.05)
     assert httpx.get(api.url + "/api/status").json()["fault"] is None
+
+
+def test_two_link_trial_shows_walking_controls_and_speed_slider_moves_the_pilot(page, console):
+    """A two-link trial swaps in the two-link leg: walking folder, gait readout, per-joint plots;
+    the walking-speed slider changes ``GET /api/sim`` and the pilot's speed in the engine."""
+    rt, _, api = console
+    r = httpx.post(api.url + "/api/trials", json={"leg": "two-link", "controller": "mip", "speed": 1.0})
+    assert r.status_code == 201, r.text
+    try:
+        page.get_by_text("walking speed (m/s)").first.wait_for(timeout=20_000)
+        page.get_by_text("% of the cycle from heel strike").first.wait_for(timeout=20_000)
+        assert page.get_by_text("knee flexion (rad)").count() >= 1
+        thumb = _slider(page, "walking speed (m/s)")
+        thumb.focus()
+        for _ in range(2):
+            thumb.press("ArrowLeft")
+        deadline = time.time() + 10
+        got = 1.0
+        while time.time() < deadline:
+            got = httpx.get(api.url + "/api/sim").json()["speed"]
+            if got != 1.0:
+                break
+            time.sleep(0.05)
+        assert got == pytest.approx(0.9)
+        ev = [e for e in httpx.get(api.url + "/api/events").json() if e["kind"] == "sim"][-1]
+        assert ev["source"] == "slider" and "speed" in ev["text"]
+        deadline = time.time() + 5
+        while time.time() < deadline and rt.history.last(1)["speed"][0] != got:
+            time.sleep(0.05)
+        assert rt.history.last(1)["speed"][0] == pytest.approx(got)  # the engine's pilot walks at it
+    finally:
+        httpx.post(api.url + "/api/trials/current/stop")
+        httpx.put(api.url + "/api/sim", json={"speed": 1.0})
