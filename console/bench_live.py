@@ -172,7 +172,8 @@ def run_live(args) -> dict:
     caller prints); optional ``rate`` (Hz), ``chromium`` (path), ``slider_every`` (s),
     ``recordings`` (directory; default a temporary one, removed afterwards),
     ``browser_nice`` (niceness given to the browser's processes, default 5;
-    None leaves Chromium's own: it raises its GPU process to -8).
+    None leaves Chromium's own: it raises its GPU process to -8), ``leg`` ("1dof", the
+    default, or "two-link": the HUALEX leg walking at 1 m/s).
     """
     from playwright.sync_api import sync_playwright
 
@@ -186,13 +187,14 @@ def run_live(args) -> dict:
     slider_every = float(getattr(args, "slider_every", None) or 0.5)
     browser_nice = getattr(args, "browser_nice", 5)
     rec_dir = getattr(args, "recordings", None)
+    leg = getattr(args, "leg", None) or "1dof"
     tmp = None
     if not rec_dir:
         tmp = tempfile.mkdtemp(prefix="mipexo-bench-")
         rec_dir = tmp
     profile = tempfile.mkdtemp(prefix="mipexo-chromium-")
-    out: dict = {"duration_s": duration, "rate_set_hz": rate, "host_cpus": os.cpu_count()}
-    rt = Runtime(recordings=rec_dir, rate=rate).start()
+    out: dict = {"duration_s": duration, "rate_set_hz": rate, "host_cpus": os.cpu_count(), "leg": leg}
+    rt = Runtime(recordings=rec_dir, rate=rate, leg=leg).start()
     view = api = ws = None
     try:
         view = ConsoleView(rt, port=_free_port()).start()
@@ -211,7 +213,7 @@ def run_live(args) -> dict:
             sid = label.get_attribute("for")
             ws = _WsClient(f"ws://127.0.0.1:{api.port}/api/telemetry?rate=50").start()
             time.sleep(1.0)  # page settled, WS connected
-            trial = rt.start_trial(controller="mip", source="bench")
+            trial = rt.start_trial(controller="mip", leg=leg, source="bench")
             t_start = time.monotonic()
             offset = time.time() - time.monotonic()  # epoch - CLOCK_MONOTONIC, to compare with the page's Date.now()
             presses: list[tuple[float, int]] = []  # (press time, monotonic; gain_log length before)
@@ -331,11 +333,12 @@ def format_live(r: dict) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # python -m console.bench_live [duration]
+if __name__ == "__main__":  # python -m console.bench_live [duration] [none|nice] [1dof|two-link]
     import sys
     from types import SimpleNamespace
 
     nice = None if (len(sys.argv) > 2 and sys.argv[2] == "none") else 5
-    res = run_live(SimpleNamespace(duration=float(sys.argv[1]) if len(sys.argv) > 1 else 60.0, json=None, browser_nice=nice))
+    leg = sys.argv[3] if len(sys.argv) > 3 else "1dof"
+    res = run_live(SimpleNamespace(duration=float(sys.argv[1]) if len(sys.argv) > 1 else 60.0, json=None, browser_nice=nice, leg=leg))
     print(format_live(res))
     print(json.dumps(res, indent=1, default=str))

@@ -462,7 +462,7 @@ class Runtime:
                 "predictor": predictor,
                 "plant": plant,
                 "leg": leg,
-                "preset": self.preset if plant == "sim" else None,
+                "preset": self.preset if plant == "sim" and leg == "1dof" else None,
                 "started": time.time(),
                 "rate": self.rate,
                 "recording": None,
@@ -496,13 +496,13 @@ class Runtime:
         meta = dict(self._trial or {})
         meta["gains"] = self.gains.current.to_dict()
         meta["sim"] = self.sim.current.to_dict()
-        if meta.get("leg") == "two-link":
+        meta["leg_kind"] = meta.get("leg", "1dof")
+        if meta["leg_kind"] == "two-link":
             from sim.gait import GaitParams
             from sim.two_link import TwoLinkParams
 
             s = self.sim.current
-            meta["leg"] = "two-link"
-            meta["leg_params"] = TwoLinkParams().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
+            meta["leg"] = TwoLinkParams().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
             meta["sensors"] = "ideal (docs/HUALEX.md)"
             meta["pilot_params"] = GaitParams(speed=s.speed).to_dict()
             meta["model_error"] = s.model_error

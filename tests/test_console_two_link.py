@@ -125,6 +125,7 @@ def test_trial_runs_the_two_link_leg(walk):
     assert r.status_code == 201, r.text
     t = r.json()
     assert t["leg"] == "two-link" and t["pilot"] == "gait" and t["controller"] == "mip"
+    assert t["preset"] is None  # the 1-DOF presets do not apply
     st = walk["status"]
     assert st["leg"] == "two-link" and st["fault"] is None
     assert st["loop"]["rate_hz"] > 990.0
