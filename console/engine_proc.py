@@ -127,7 +127,7 @@ class _Sink:
 class _TwoLinkSink:
     """Engine sink of the two-link leg: the hip in the scalar columns, both joints in the per-joint ones.
 
-    Per tick: a few ``tolist()`` calls and one tuple (~10 µs); the pilot's gait
+    Per tick: a few ``tolist()`` calls and one tuple (~12 µs with the ring store); the pilot's gait
     phase is one bisect + a few multiplications.
     """
 

@@ -304,3 +304,48 @@ def test_rig_like_plant_shows_mip_ahead_of_sac():
         assert eng.plant.saturated_ticks == 0
     assert res["mip"]["rmse_steady"] < 0.5 * res["sac"]["rmse_steady"]
     assert res["mip"]["tau_h_rms_steady"] < res["sac"]["tau_h_rms_steady"]
+
+
+def test_heartbeats_flow_while_a_slow_command_runs():
+    """The engine's command worker handles requests; heartbeats keep arriving meanwhile
+    (building a two-link trial takes ~0.5 s, more than the watchdog's timeout)."""
+    import multiprocessing as mp
+    import threading
+
+    from backend.telemetry import CommandClient, CommandServer
+
+    cmd_rx, cmd_tx = mp.Pipe(duplex=False)
+    rep_rx, rep_tx = mp.Pipe(duplex=False)
+    beats: list[float] = []
+    closed: list[str] = []
+
+    def handler(msg):
+        if msg["kind"] == "slow":
+            time.sleep(0.6)
+        return {"echo": msg["kind"]}
+
+    server = CommandServer(cmd_rx, rep_tx, handler, on_heartbeat=lambda: beats.append(time.monotonic()), on_closed=closed.append)
+    server.start()
+    client = CommandClient(cmd_tx, rep_rx)
+    stop = threading.Event()
+
+    def beat():
+        while not stop.wait(0.05):
+            client.send("heartbeat")
+
+    th = threading.Thread(target=beat, daemon=True)
+    th.start()
+    try:
+        t0 = time.monotonic()
+        assert client.call("slow", timeout=5.0)["echo"] == "slow"
+        t1 = time.monotonic()
+        assert client.call("fast", timeout=1.0)["echo"] == "fast"  # replies stay in order
+    finally:
+        stop.set()
+        th.join(1.0)
+    during = [b for b in beats if t0 <= b <= t1]
+    assert t1 - t0 >= 0.6 and len(during) >= 8  # ~12 beats in 0.6 s at 50 ms
+    assert max(np.diff([t0, *during, t1])) < 0.25
+    client.close()
+    server.thread.join(2.0)
+    assert closed  # the console side closed: reported once the pipe is gone
