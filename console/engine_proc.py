@@ -1,14 +1,17 @@
 """The engine process: one Engine on a real-time clock, fed by commands, publishing to the ring.
 
 Started by :class:`console.runtime.Runtime` with ``multiprocessing`` (spawn).
-Two threads:
+It runs the 1-DOF leg (``sim.scenarios.build_engine``) or the two-link HUALEX
+leg (``sim.two_link.build_two_link_engine``), chosen per trial (``TrialSpec.leg``).
+Threads:
 
 * the **control thread** (the process's main thread) waits for each absolute
   deadline, applies queued actions (one ``deque.popleft`` each), checks the
   console heartbeat, ticks the engine and publishes one record per tick into
   the shared-memory ring.  It never blocks on the console.
-* the **command thread** (:class:`backend.telemetry.CommandServer`) receives
-  requests, does anything slow (building a plant and controller, starting a
+* the **command threads** (:class:`backend.telemetry.CommandServer`): one
+  receives from the pipe and takes heartbeats itself, a worker handles the
+  requests in order (so a slow one never delays a heartbeat), does anything slow (building a plant and controller, starting a
   CAN bus) itself and hands the result to the control thread as an action;
   it replies once the control thread has run it.
 
