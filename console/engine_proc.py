@@ -11,9 +11,10 @@ Threads:
   the shared-memory ring.  It never blocks on the console.
 * the **command threads** (:class:`backend.telemetry.CommandServer`): one
   receives from the pipe and takes heartbeats itself, a worker handles the
-  requests in order (so a slow one never delays a heartbeat), does anything slow (building a plant and controller, starting a
-  CAN bus) itself and hands the result to the control thread as an action;
-  it replies once the control thread has run it.
+  requests in order (so a slow one never delays a heartbeat), does anything
+  slow (building a plant and controller, starting a CAN bus) itself and hands
+  the result to the control thread as an action; it replies once the control
+  thread has run it.
 
 The per-cycle learning of the predictor runs in a one-worker thread pool
 (``learn_async``), never in the control thread.  No logging, disk or UI here.
