@@ -59,10 +59,6 @@ class SafetyLimits(Validated):
             raise ParameterError("SafetyLimits.position_min", self.position_min, f"below position_max = {self.position_max:g} rad")
 
 
-def _maxabs(x) -> float:
-    return abs(x) if isinstance(x, float) else float(np.max(np.abs(x)))
-
-
 class Safety:
     """Checks every command.  Not thread-safe except :meth:`estop`, which only sets a flag."""
 
@@ -107,33 +103,38 @@ class Safety:
             self.trip("plant_status", f"plant status bits 0x{state.status:x}")
             return ZERO_COMMAND
         tau = cmd.tau
-        if isinstance(tau, float):
+        scalar = isinstance(tau, float)
+        if scalar:  # the 1-DOF common case first
             th, dth = state.theta, state.dtheta
-            if not (math.isfinite(tau) and math.isfinite(th) and math.isfinite(dth)):
-                self.trip("nonfinite", f"tau={tau!r} theta={th!r} dtheta={dth!r}")
-                return ZERO_COMMAND
+            if (
+                -lim.torque_max <= tau <= lim.torque_max
+                and lim.position_min <= th <= lim.position_max
+                and -lim.velocity_max <= dth <= lim.velocity_max
+            ):
+                return cmd  # NaN fails every comparison, so it never takes this path
+        # per-joint checks on Python floats: numpy on 2-element arrays costs ~20 us a tick
+        taus = (tau,) if scalar else np.asarray(tau, dtype=float).tolist()
+        ths = (state.theta,) if scalar else np.asarray(state.theta, dtype=float).tolist()
+        dths = (state.dtheta,) if scalar else np.asarray(state.dtheta, dtype=float).tolist()
+        isfinite = math.isfinite
+        if not (all(map(isfinite, taus)) and all(map(isfinite, ths)) and all(map(isfinite, dths))):
+            self.trip("nonfinite", f"tau={tau!r} theta={state.theta!r} dtheta={state.dtheta!r}")
+            return ZERO_COMMAND
+        for th in ths:
             if th < lim.position_min or th > lim.position_max:
                 self.trip("position_limit", f"theta={th:.3f} rad outside [{lim.position_min:g}, {lim.position_max:g}]")
                 return ZERO_COMMAND
-            if -lim.velocity_max <= dth <= lim.velocity_max and -lim.torque_max <= tau <= lim.torque_max:
-                return cmd  # the common case, without the generic checks below
-        else:
-            if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(state.theta)) and np.all(np.isfinite(state.dtheta))):
-                self.trip("nonfinite", f"tau={tau!r}")
-                return ZERO_COMMAND
-            if np.any(state.theta < lim.position_min) or np.any(state.theta > lim.position_max):
-                self.trip("position_limit", f"theta={state.theta!r} rad")
-                return ZERO_COMMAND
-        if _maxabs(state.dtheta) > lim.velocity_max:
-            self.trip("velocity_limit", f"|dtheta|={_maxabs(state.dtheta):.2f} rad/s > {lim.velocity_max:g}")
+        vmax = max(map(abs, dths))
+        if vmax > lim.velocity_max:
+            self.trip("velocity_limit", f"|dtheta|={vmax:.2f} rad/s > {lim.velocity_max:g}")
             return ZERO_COMMAND
-        if _maxabs(tau) > lim.torque_max:
+        tmax = max(map(abs, taus))
+        if tmax > lim.torque_max:
             if not lim.torque_saturate:
-                self.trip("torque_limit", f"|tau|={_maxabs(tau):.2f} N·m > {lim.torque_max:g}")
+                self.trip("torque_limit", f"|tau|={tmax:.2f} N·m > {lim.torque_max:g}")
                 return ZERO_COMMAND
             self.saturated_ticks += 1
-            tau = np.clip(tau, -lim.torque_max, lim.torque_max)
-            if isinstance(cmd.tau, float):
-                tau = float(tau)
+            clipped = [min(lim.torque_max, max(-lim.torque_max, x)) for x in taus]
+            tau = clipped[0] if scalar else np.array(clipped)
             return Command(tau=tau, tau_hat_h=cmd.tau_hat_h, tau_c=cmd.tau_c, enable=cmd.enable)
         return cmd
