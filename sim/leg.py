@@ -61,10 +61,13 @@ def rk4_step(
     tau: float,
     h: float,
     pilot: Callable[[float], tuple[float, float]] | None,
+    pilot_end: list | None = None,
 ) -> tuple[float, float]:
     """One classical Runge-Kutta step of eq. 8 (+ eq. 13) with ``tau`` held over ``h``.
 
-    The pilot is evaluated once per distinct stage time (t, t + h/2, t + h).
+    The pilot is evaluated once per distinct stage time (t, t + h/2, t + h); the
+    sample at t + h is stored in ``pilot_end[0:2]`` when a list is given (the
+    plant's sensors reuse it).
 
     Args:
         pilot: t -> (theta_h, dtheta_h); None for the free (uncoupled) leg.
@@ -86,6 +89,8 @@ def rk4_step(
         u2 = tau + kc * xh + kb * vh
         xh, vh = pilot(t + h)
         u4 = tau + kc * xh + kb * vh
+        if pilot_end is not None:
+            pilot_end[0], pilot_end[1] = xh, vh
     Bk = B + kb
     a1 = (u1 - kc * theta - Bk * dtheta - mgl * sin(theta)) * J_inv
     x2, v2 = theta + h2 * dtheta, dtheta + h2 * a1

@@ -94,6 +94,7 @@ class SimPlant:
         self.saturated_ticks = 0
         self.truth = TrueState(0.0, th, dth, th, dth, 0.0)
         s = self.sensors
+        self._pilot_end = [0.0, 0.0]
         self._ideal = not (s.encoder_counts or s.velocity_noise or s.torque_noise or s.delay_ticks)
 
     def read(self, t: float, dt: float) -> PlantState:
@@ -101,11 +102,13 @@ class SimPlant:
             n = max(1, round((t - self._t) / self.dt)) * self.substeps
             h = (t - self._t) / n
             x, v, tt = self._theta, self._dtheta, self._t
+            end = self._pilot_end
             for i in range(n):
-                x, v = rk4_step(self.leg, tt, x, v, self._tau, h, self.pilot)
+                x, v = rk4_step(self.leg, tt, x, v, self._tau, h, self.pilot, end)
                 tt = self._t + (i + 1) * h
             self._theta, self._dtheta, self._t = x, v, t
-        return self._measure()
+            return self._measure(end[0], end[1])
+        return self._measure(*self.pilot(self._t))
 
     def write(self, cmd: Command) -> None:
         tau = float(cmd.tau) if cmd.enable else 0.0
@@ -119,9 +122,9 @@ class SimPlant:
         self._tau = 0.0
 
     # -- sensors ---------------------------------------------------------
-    def _measure(self) -> PlantState:
+    def _measure(self, xh: float, vh: float) -> PlantState:
+        """What the sensors report, given the pilot's sample (theta_h, dtheta_h) at the plant's time."""
         t, x, v = self._t, self._theta, self._dtheta
-        xh, vh = self.pilot(t)
         leg = self.leg
         tau_h = leg.k_c * (xh - x) + leg.k_b * (vh - v)
         tr = self.truth
