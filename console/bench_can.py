@@ -6,6 +6,15 @@ p99 <= 1 ms), and the loopback transport -- ``mipexo rig-emulator`` as its own
 process behind python-can-remote on 127.0.0.1.  The round trip is what
 CanPlant measures itself: from ``bus.send`` of a TorqueCommand to the decode of
 the JointState closing the rig cycle that answers it (PilotState.CmdEcho).
+
+``python -m console.bench_can --live 30`` is the live check: the engine
+process's loop (SCHED_FIFO, 50 us switch interval, absolute 1 kHz deadlines,
+learning in a worker thread) against ``mipexo rig-emulator`` in its own
+process over python-can-remote, with the default watchdog; it counts the
+watchdog trips and the distribution of gaps (consecutive periods without a new
+valid JointState).  ``--baseline`` runs both sides as they were before
+(the emulator behind the virtual-channel bridge, SCHED_OTHER, Python's 5 ms
+switch interval; no gc.freeze on either side).
 """
 
 from __future__ import annotations
@@ -61,38 +70,185 @@ def bench_virtual(ticks: int = 5000) -> dict:
         emu.stop()
 
 
-def bench_loopback(ticks: int = 5000, timeout: float = 20.0) -> dict:
-    """The emulator as its own process (``mipexo rig-emulator --port 0``), reached over python-can-remote on 127.0.0.1."""
-    from backend.can_rig import CanPlant
-
+def _spawn_emulator(extra: tuple[str, ...] = (), timeout: float = 20.0) -> tuple[subprocess.Popen, str, str]:
+    """``mipexo rig-emulator --port 0`` as its own process; returns (process, url, its ready line)."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "console.cli", "rig-emulator", "--transport", "remote", "--host", "127.0.0.1", "--port", "0"],
+        [sys.executable, "-m", "console.cli", "rig-emulator", "--transport", "remote", "--host", "127.0.0.1", "--port", "0", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
     )
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        m = re.search(r"(ws://127\.0\.0\.1:\d+/)", line)
+        if m:
+            return proc, m.group(1), line.strip()
+    _end(proc)
+    raise RuntimeError("mipexo rig-emulator did not report its address")
+
+
+def _end(proc: subprocess.Popen) -> None:
+    proc.terminate()
     try:
-        url = None
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            m = re.search(r"(ws://127\.0\.0\.1:\d+/)", line)
-            if m:
-                url = m.group(1)
-                break
-        if url is None:
-            raise RuntimeError("mipexo rig-emulator did not report its address")
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def bench_loopback(ticks: int = 5000, timeout: float = 20.0) -> dict:
+    """The emulator as its own process (``mipexo rig-emulator --port 0``), reached over python-can-remote on 127.0.0.1."""
+    from backend.can_rig import CanPlant
+
+    proc, url, _ = _spawn_emulator(timeout=timeout)
+    try:
         out = _trial(CanPlant(interface="remote", channel=url, rx_wait=0.1), ticks)
         out["transport"] = f"python-can-remote {url} (separate process)"
         return out
     finally:
-        proc.terminate()
+        _end(proc)
+
+
+BASELINE_EMULATOR_ARGS = ("--transport", "remote-bridge", "--rt-priority", "0", "--no-gc-freeze", "--switch-interval", "0")
+"""The emulator as it was before: behind the virtual-channel bridge, SCHED_OTHER, Python's 5 ms switch interval, no gc.freeze."""
+
+GAP_BINS = ((1, 1), (2, 2), (3, 3), (4, 4), (5, 9), (10, 19), (20, 10**9))
+
+
+def gap_histogram(missed) -> tuple[dict[str, int], int]:
+    """Runs of consecutive periods without a new valid JointState, from the per-tick ``missed_periods``: (counts by bin, longest)."""
+    runs = []
+    prev = 0
+    for m in missed:
+        if m == 0 and prev > 0:
+            runs.append(prev)
+        prev = m
+    if prev > 0:
+        runs.append(prev)
+    hist = {(f"{lo}" if lo == hi else (f"{lo}-{hi}" if hi < 10**9 else f">={lo}")): sum(1 for r in runs if lo <= r <= hi) for lo, hi in GAP_BINS}
+    return hist, max(runs, default=0)
+
+
+def _cpu_times() -> tuple[float, float]:
+    """(total, steal) jiffies from /proc/stat (zeros where there is none)."""
+    try:
+        with open("/proc/stat") as f:
+            v = [float(x) for x in f.readline().split()[1:]]
+        return sum(v), (v[7] if len(v) > 7 else 0.0)
+    except (OSError, ValueError):
+        return 0.0, 0.0
+
+
+def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (), plant_options: dict | None = None, rt_priority: int = 50, switch_interval: float = 5e-5, learn_fifo: bool = True) -> dict:
+    """The console engine's loop against the loopback emulator for ``seconds``; counts watchdog trips and gaps.
+
+    The calling thread runs the loop the way ``console/engine_proc.py`` does
+    (SCHED_FIFO ``rt_priority`` where permitted, ``sys.setswitchinterval``,
+    RealtimeClock at 1 kHz, per-cycle learning in a worker thread); both are
+    put back afterwards.  Run it from a process of its own
+    (``python -m console.bench_can --live``), not from a test.  The plant has
+    the default CanConfig (watchdog 5 periods) unless ``plant_options`` says
+    otherwise; every CanFault the plant raises is counted (the engine latches
+    the first, then the plant raises once per episode).  ``learn_fifo=False``
+    puts the learning worker back to SCHED_OTHER (the engine process's worker
+    inherits SCHED_FIFO from the control thread).
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from backend.can_rig import CanFault, CanPlant
+    from backend.realtime import RealtimeClock, try_realtime
+    from sim.scenarios import build_engine
+
+    proc, url, ready = _spawn_emulator(tuple(emulator_args))
+    old_switch = sys.getswitchinterval()
+    old_sched = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
+    old_param = os.sched_getparam(0) if old_sched is not None else None
+    pool = None
+    try:
+        rt = try_realtime(rt_priority) if rt_priority > 0 else None
+        sys.setswitchinterval(switch_interval)
+        init = None if learn_fifo else (lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)))
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="learn", initializer=init)
+        plant = CanPlant(interface="remote", channel=url, **(plant_options or {}))
+        trips: dict[str, int] = {}
+        first_trip: list[float] = []
+        read = plant.read
+
+        def counting_read(t: float, dt: float):
+            try:
+                return read(t, dt)
+            except CanFault as exc:
+                trips[exc.name] = trips.get(exc.name, 0) + 1
+                if not first_trip:
+                    first_trip.append(t)
+                raise
+
+        plant.read = counting_read  # type: ignore[method-assign]
+        eng = build_engine(controller="mip", pilot="sine", plant=plant, learn_async=pool.submit)
+        n = int(round(seconds * 1000.0))
+        missed = np.zeros(n, dtype=np.int32)
+        clock = RealtimeClock(1000.0)
+        load0, cpu0 = os.getloadavg()[0], _cpu_times()
+        eng.start()
+        clock.start()
         try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+            for i in range(n):
+                clock.wait()
+                eng.tick()
+                missed[i] = plant.missed_periods
+                clock.done()
+        finally:
+            eng.stop()
+        cpu1 = _cpu_times()
+        hist, longest = gap_histogram(missed)
+        d = plant.diagnostics()
+        return {
+            "seconds": seconds,
+            "ticks": n,
+            "emulator": ready,
+            "host": (f"{rt.policy} {rt.priority}" if rt is not None else "SCHED_OTHER") + ("" if learn_fifo else ", learning worker SCHED_OTHER"),
+            "watchdog_periods": plant.config.watchdog_periods,
+            "trips": sum(trips.values()),
+            "trips_by_kind": trips,
+            "first_trip_s": first_trip[0] if first_trip else None,
+            "gaps": hist,
+            "longest_gap": longest,
+            "rtt_ms": d["rtt"],
+            "rejected": {k: v for k, v in d["counters"].items() if v and k not in ("rx_frames", "valid", "tx_frames", "unknown_id")},
+            "overruns": clock.overruns,
+            "skipped": clock.skipped,
+            "exceptions": eng.exceptions,
+            "load_before": load0,
+            "load_after": os.getloadavg()[0],
+            "steal_pct": 100.0 * (cpu1[1] - cpu0[1]) / (cpu1[0] - cpu0[0]) if cpu1[0] > cpu0[0] else 0.0,
+        }
+    finally:
+        sys.setswitchinterval(old_switch)
+        if old_sched is not None:
+            try:
+                os.sched_setscheduler(0, old_sched, old_param)
+            except OSError:
+                pass
+        if pool is not None:
+            pool.shutdown(wait=False)
+        _end(proc)
+
+
+def format_live(r: dict) -> str:
+    rt = r["rtt_ms"]
+    gaps = "  ".join(f"{k}:{v}" for k, v in r["gaps"].items())
+    return (
+        f"live over python-can-remote, {r['seconds']:g} s at 1 kHz, watchdog {r['watchdog_periods']} periods\n"
+        f"  emulator: {r['emulator']}\n  host: {r['host']}\n"
+        f"  watchdog trips {r['trips']} {r['trips_by_kind']} (first at t = {r['first_trip_s']})\n"
+        f"  gaps (periods: count) {gaps}  longest {r['longest_gap']}\n"
+        f"  round trip p50 {rt['p50_ms']:.3f} ms  p99 {rt['p99_ms']:.3f} ms  max {rt['max_ms']:.2f} ms (n={rt['n']})\n"
+        f"  rejected {r['rejected']}  overruns {r['overruns']}  skipped {r['skipped']}  exceptions {r['exceptions']}\n"
+        f"  machine: load average {r['load_before']:.2f} before, {r['load_after']:.2f} after; CPU steal {r['steal_pct']:.1f} %"
+    )
 
 
 def run_can(args: argparse.Namespace) -> dict:
@@ -119,5 +275,38 @@ def run_can(args: argparse.Namespace) -> dict:
     return res
 
 
+def main(argv: list[str] | None = None) -> int:  # pragma: no cover - a measurement, run by hand
+    import json
+
+    p = argparse.ArgumentParser(prog="python -m console.bench_can", description=__doc__.split("\n\n")[0])
+    p.add_argument("--live", type=float, default=0.0, metavar="SECONDS", help="the live loopback check for this many seconds (default: the round-trip bench)")
+    p.add_argument("--baseline", action="store_true", help="--live with both sides untuned (emulator SCHED_OTHER, 5 ms switch interval, no gc.freeze)")
+    p.add_argument("--emulator-arg", action="append", default=[], metavar="ARG", help="extra rig-emulator argument (repeatable)")
+    p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="CanPlant option (JSON value), e.g. watchdog_periods=5")
+    p.add_argument("--learn-other", action="store_true", help="--live with the learning worker at SCHED_OTHER instead of the control thread's SCHED_FIFO")
+    p.add_argument("--json", default=None, help="also write the figures here")
+    a = p.parse_args(argv)
+    if not a.live:
+        res = run_can(argparse.Namespace(json=None))
+    else:
+        opts = {}
+        for kv in a.plant_arg:
+            k, _, v = kv.partition("=")
+            try:
+                opts[k] = json.loads(v)
+            except ValueError:
+                opts[k] = v
+        emu = tuple(a.emulator_arg)
+        if a.baseline:
+            emu = BASELINE_EMULATOR_ARGS + emu
+            opts.setdefault("gc_freeze", False)
+        res = live_loopback(a.live, emulator_args=emu, plant_options=opts, learn_fifo=not a.learn_other)
+        print(format_live(res))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1, default=str)
+    return 0
+
+
 if __name__ == "__main__":  # pragma: no cover
-    print(run_can(argparse.Namespace(json=None)))
+    sys.exit(main())

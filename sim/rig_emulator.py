@@ -31,9 +31,11 @@ public method may be called from any thread.
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import math
 import random
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -49,7 +51,11 @@ from backend.types import STATUS_ESTOP, Command
 
 from .plant import SimPlant
 
-__all__ = ["EmulatorConfig", "RigEmulator", "FAULTS", "RemoteBridge", "RIG_FAULT"]
+__all__ = ["EmulatorConfig", "RigEmulator", "FAULTS", "RemoteBridge", "RIG_FAULT", "tune_process", "freeze_gc", "DEFAULT_RT_PRIORITY", "RemoteRigServer"]
+
+DEFAULT_RT_PRIORITY = 40
+"""SCHED_FIFO priority ``mipexo rig-emulator`` asks for: below the engine process's 50, so on a
+shared machine the real host's control thread still wins, and above every SCHED_OTHER task."""
 
 FAULTS = ("drop", "delay", "corrupt", "freeze", "silent", "garbage")
 
@@ -121,7 +127,7 @@ class RigEmulator:
         plant: SimPlant | None = None,
         *,
         bus: can.BusABC | None = None,
-        interface: str = "virtual",
+        interface: str | None = "virtual",
         channel: str = "mipexo",
         config: EmulatorConfig | None = None,
         dbc_path: str | Path | None = None,
@@ -138,6 +144,8 @@ class RigEmulator:
         self._external_bus = bus
         self._interface, self._channel, self._bus_kwargs = interface, channel, dict(bus_kwargs or {})
         self._bus: can.BusABC | None = None
+        self._owned_bus: can.BusABC | None = None
+        self._attach_lock = threading.Lock()
         self._send_lock = threading.Lock()
         self._lock = threading.RLock()  # simulation state (reader and clock threads)
         self._running = False
@@ -152,12 +160,21 @@ class RigEmulator:
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> "RigEmulator":
-        """Open the bus and start the threads (returns self)."""
+        """Open the bus and start the threads (returns self).
+
+        With ``interface=None`` and no ``bus`` no bus is opened: one comes
+        with :meth:`attach` (a client of :class:`RemoteRigServer`).
+        """
         if self._running:
             return self
-        self._bus = self._external_bus if self._external_bus is not None else can.Bus(interface=self._interface, channel=self._channel, **self._bus_kwargs)
+        if self._external_bus is not None:
+            self._bus = self._external_bus
+        elif self._interface is not None:
+            self._bus = can.Bus(interface=self._interface, channel=self._channel, **self._bus_kwargs)
+            self._owned_bus = self._bus
         self._running = True
-        self._reader = BusReader(self._bus, self._handle, self._on_error, name="rig-rx").start()
+        if self._bus is not None:
+            self._reader = BusReader(self._bus, self._handle, self._on_error, name="rig-rx").start()
         if self.config.clock == "wall":
             self._threads = [threading.Thread(target=self._clock_loop, name="rig-clock", daemon=True)]
             self._threads[0].start()
@@ -173,8 +190,29 @@ class RigEmulator:
             th.join(1.0)
         self._threads = []
         bus, self._bus = self._bus, None
-        if bus is not None and bus is not self._external_bus:
+        if bus is not None and bus is self._owned_bus:
             bus.shutdown()
+        self._owned_bus = None
+
+    def attach(self, bus: can.BusABC) -> None:
+        """Serve ``bus`` from now on (a newly connected host), in place of the one before; not shut down here."""
+        with self._attach_lock:
+            old, self._reader = self._reader, None
+            if old is not None:
+                old.stop()
+            self._bus = bus
+            if self._running:
+                self._reader = BusReader(bus, self._handle, self._on_error, name="rig-rx").start()
+
+    def detach(self, bus: can.BusABC) -> None:
+        """Stop serving ``bus`` (its host went away), if it is the one served."""
+        with self._attach_lock:
+            if self._bus is not bus:
+                return
+            reader, self._reader = self._reader, None
+            self._bus = None
+        if reader is not None:
+            reader.stop()
 
     def __enter__(self) -> "RigEmulator":
         return self.start()
@@ -321,6 +359,17 @@ class RigEmulator:
         return {"HeelStrike_L": int(event), "ToeOff_L": toe_off, "Stance_L": int(stance), "StrideCount_L": self._stride}
 
     def _emit_cycle(self, state) -> None:
+        batch = getattr(self._bus, "batch", None)  # RemoteRigServer: the whole cycle in one write
+        if batch is None:
+            self._emit_cycle_frames(state)
+            return
+        try:
+            with batch():
+                self._emit_cycle_frames(state)
+        except Exception:
+            self.counters["bus_error"] += 1
+
+    def _emit_cycle_frames(self, state) -> None:
         step = self._step
         if self._delayed:
             due = [d for d in self._delayed if d[0] <= step]
@@ -468,6 +517,211 @@ class RigEmulator:
                 self._advance()
 
 
+def tune_process(rt_priority: int = DEFAULT_RT_PRIORITY, *, switch_interval: float | None = 5e-5) -> str:
+    """Scheduling for a timely 1 kHz rig; call it before this process starts any thread.  Returns what it got.
+
+    Measured on the 2-core box against the console engine over python-can-remote
+    (docs/CAN.md, "Live over the loopback transport"): the emulator's three
+    threads in the cycle (websocket in, emulator, websocket out) lose the CPU
+    to the engine's SCHED_FIFO threads, and hand the GIL to each other only
+    when the default 5 ms switch interval runs out.  See also :func:`freeze_gc`.
+
+    Args:
+        rt_priority: SCHED_FIFO priority for this thread and every thread it
+            (or a thread it starts) starts later: Linux keeps the policy per
+            thread.  0: stay SCHED_OTHER.  Refused without the privilege: the
+            process goes on as it was, and the answer says so.
+        switch_interval: ``sys.setswitchinterval`` (s); None leaves it.
+    """
+    import sys
+
+    notes = []
+    if rt_priority > 0:
+        from backend.realtime import try_realtime
+
+        rt = try_realtime(rt_priority)
+        notes.append(f"SCHED_FIFO {rt.priority}" if rt.policy == "SCHED_FIFO" else (rt.detail.split(",")[0] or rt.policy))
+    else:
+        notes.append("SCHED_OTHER")
+    if switch_interval is not None:
+        sys.setswitchinterval(switch_interval)
+        notes.append(f"switch interval {switch_interval * 1e6:g} us")
+    return ", ".join(notes)
+
+
+def freeze_gc() -> str:
+    """``gc.collect()`` then ``gc.freeze()``; call once everything long-lived is built.
+
+    Everything alive then (modules, the DBC, numpy, the simulation) leaves the
+    cyclic collector's view, so a later full (generation 2) collection scans
+    only what the run allocates.  Without it that collection holds the GIL for
+    ~18 ms about 3.3 s into every emulator run: a gap of ~20 periods.
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    return f"gc frozen ({gc.get_freeze_count()} objects)"
+
+
+def _check_loopback(owner: str, host: str) -> None:
+    try:
+        loop = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loop = host == "localhost"
+    if not loop:
+        raise ParameterError(owner, host, "a loopback address (127.0.0.1, ::1, localhost)")
+
+
+_BIN = struct.Struct(">dIBB")  # python-can-remote "can.binary+json.v1": timestamp, id, dlc, flags
+
+
+class _ClientBus(can.BusABC):
+    """A python-can-remote client's websocket, seen from the rig as its bus.
+
+    ``recv`` reads the client's frames; ``send`` writes frames to it, and
+    inside :meth:`batch` collects them for one ``sendall`` (the rig cycle).
+    """
+
+    def __init__(self, ws, proto, name: str) -> None:
+        self._ws = ws
+        self._proto = proto
+        self._sock = ws.socket
+        self._binary = bool(getattr(proto, "_use_binary", False))
+        self._local = threading.local()
+        self.closed = threading.Event()
+        self.channel_info = name
+        super().__init__(channel=name)
+
+    def _recv_internal(self, timeout):
+        if self.closed.is_set():
+            time.sleep(min(timeout if timeout is not None else 0.05, 0.05))
+            return None, False
+        from can_remote.websocket import WebsocketClosed
+
+        try:
+            ev = self._proto.recv(timeout)
+        except (WebsocketClosed, OSError, ValueError):
+            self.closed.set()
+            return None, False
+        return (ev if isinstance(ev, can.Message) else None), False
+
+    def send(self, msg: can.Message, timeout=None) -> None:
+        if not self._binary:
+            self._proto.send_msg(msg)
+            return
+        flags = (1 if msg.is_extended_id else 0) | (2 if msg.is_remote_frame else 0) | (4 if msg.is_error_frame else 0)
+        data = bytes(msg.data)
+        frame = bytearray((0x82, 1 + _BIN.size + len(data), 1))
+        frame += _BIN.pack(msg.timestamp, msg.arbitration_id, msg.dlc, flags)
+        frame += data
+        buf = getattr(self._local, "buf", None)
+        if buf is not None:
+            buf += frame
+        else:
+            self._write(frame)
+
+    def _write(self, data: bytes) -> None:
+        ws = self._ws
+        with ws._send_lock:
+            if ws.closed or self.closed.is_set():
+                raise can.CanOperationError("the host's websocket is closed")
+            self._sock.sendall(data)
+
+    @contextlib.contextmanager
+    def batch(self):
+        """Frames sent inside go out in one write at the end (nested: the outer one writes)."""
+        if not self._binary or getattr(self._local, "buf", None) is not None:
+            yield
+            return
+        self._local.buf = bytearray()
+        try:
+            yield
+        finally:
+            buf, self._local.buf = self._local.buf, None
+            if buf:
+                self._write(buf)
+
+    def shutdown(self) -> None:
+        self.closed.set()
+        super().shutdown()
+
+
+class RemoteRigServer:
+    """The rig emulator as a python-can-remote server on a loopback address, one host at a time.
+
+    A host connects exactly as to any python-can-remote server
+    (``can.Bus(interface="remote", channel=f"ws://127.0.0.1:{port}/")``), but
+    no ``virtual`` channel sits between: the emulator's one reader thread reads
+    the host's frames from the websocket, steps the simulation and writes the
+    answering cycle back in a single ``sendall``.  That takes two thread
+    hand-offs (and two message copies) out of every cycle, compared with
+    :class:`RemoteBridge`.  A second host replaces the first (a new session
+    starts with its Boot heartbeat anyway).
+
+    Args:
+        emulator: a RigEmulator built with ``interface=None``; it serves a host once both it is started and the host is connected.
+        host: loopback address to bind (``127.0.0.1`` or ``::1``).
+        port: TCP port (0: any free one; see :attr:`port`).
+    """
+
+    def __init__(self, emulator: RigEmulator, host: str = "127.0.0.1", port: int = 0) -> None:
+        _check_loopback("RemoteRigServer.host", host)
+        from can_remote.protocol import RemoteProtocolBase
+        from can_remote.server import ClientRequestHandler, RemoteServer
+        from can_remote.websocket import WebSocket, get_accept_key
+
+        self.emulator = emulator
+        self._closing = threading.Event()
+        outer = self
+
+        class _Handler(ClientRequestHandler):
+            def start_websocket(self) -> None:
+                self.send_response(101)
+                self.send_header("Upgrade", "WebSocket")
+                self.send_header("Connection", "Upgrade")
+                self.send_header("Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"]))
+                offered = [p.strip() for p in self.headers.get("Sec-WebSocket-Protocol", "can.json.v1").split(",")]
+                protocol = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
+                self.send_header("Sec-WebSocket-Protocol", protocol)
+                self.end_headers()
+                ws = WebSocket(None, protocol, sock=self.request)
+                proto = RemoteProtocolBase(ws)
+                event = proto.recv(5.0)
+                if not isinstance(event, dict) or event.get("type") != "bus_request":
+                    return
+                proto.send("bus_response", {"channel_info": "mipexo rig emulator"})
+                bus = _ClientBus(ws, proto, f"mipexo rig emulator for {self.address_string()}")
+                outer.emulator.attach(bus)
+                try:
+                    while not bus.closed.wait(0.2) and not outer._closing.is_set():
+                        pass
+                finally:
+                    outer.emulator.detach(bus)
+                    bus.shutdown()
+                    try:
+                        ws.close()
+                    except OSError:
+                        pass
+
+        self.server = RemoteServer(host, port)
+        self.server.RequestHandlerClass = _Handler
+        self.host = host
+        self.port = int(self.server.server_address[1])
+        self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1}, name="can-remote", daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}/"
+
+    def close(self) -> None:
+        self._closing.set()
+        self.server.shutdown()
+        self.server.server_close()
+        self._thread.join(1.0)
+
+
 class RemoteBridge:
     """A python-can-remote server on a loopback address, bridging a ``virtual`` channel to websocket clients.
 
@@ -482,12 +736,7 @@ class RemoteBridge:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *, channel: str = "mipexo-rig") -> None:
-        try:
-            loop = ipaddress.ip_address(host).is_loopback
-        except ValueError:
-            loop = host == "localhost"
-        if not loop:
-            raise ParameterError("RemoteBridge.host", host, "a loopback address (127.0.0.1, ::1, localhost)")
+        _check_loopback("RemoteBridge.host", host)
         from can_remote.server import RemoteServer
 
         self.channel = channel

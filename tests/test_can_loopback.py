@@ -26,6 +26,7 @@ def _spawn(*extra: str):
         line = proc.stdout.readline()
         m = re.search(r"(ws://127\.0\.0\.1:\d+/)", line)
         if m:
+            proc.ready_line = line.strip()
             return proc, m.group(1)
         if not line and proc.poll() is not None:
             break
@@ -39,8 +40,9 @@ def _stop(proc) -> str:
     return out
 
 
-def test_closed_loop_and_a_scheduled_fault_across_processes():
-    proc, url = _spawn("--fault", "silent@0.5+0.2")
+@pytest.mark.parametrize("transport", ["remote", "remote-bridge"])
+def test_closed_loop_and_a_scheduled_fault_across_processes(transport):
+    proc, url = _spawn("--transport", transport, "--fault", "silent@0.5+0.2")
     try:
         plant = CanPlant(interface="remote", channel=url, rx_wait=0.2)
         zero_from = None
@@ -61,6 +63,7 @@ def test_closed_loop_and_a_scheduled_fault_across_processes():
     rtt = plant.rtt_stats()
     assert rtt["n"] > 400 and rtt["p50_ms"] < 5.0
     assert "rig emulator stopped" in out
+    assert "not properly shut down" not in out
 
 
 def test_the_emulator_refuses_non_loopback_addresses():
@@ -70,6 +73,29 @@ def test_the_emulator_refuses_non_loopback_addresses():
         RemoteBridge("0.0.0.0", 0)
     r = subprocess.run([sys.executable, "-m", "console.cli", "rig-emulator", "--host", "192.0.2.1", "--port", "0", "--duration", "1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "loopback" in r.stderr
+
+
+def test_the_emulator_tunes_its_process_and_can_be_told_not_to():
+    proc, url = _spawn()
+    _stop(proc)
+    first = proc.ready_line
+    assert "gc frozen" in first and "switch interval 50 us" in first, first
+    assert "SCHED_FIFO 40" in first or "SCHED_FIFO refused" in first, first  # where permitted
+    proc, url = _spawn("--rt-priority", "0", "--no-gc-freeze", "--switch-interval", "0")
+    _stop(proc)
+    first = proc.ready_line
+    assert first.endswith("; SCHED_OTHER"), first
+    r = subprocess.run([sys.executable, "-m", "console.cli", "rig-emulator", "--port", "0", "--rt-priority", "120", "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--rt-priority" in r.stderr
+
+
+def test_gap_histogram():
+    from console.bench_can import gap_histogram
+
+    hist, longest = gap_histogram([0, 1, 0, 1, 2, 3, 4, 5, 6, 0, 0, 1, 2])
+    assert longest == 6
+    assert hist == {"1": 1, "2": 1, "3": 0, "4": 0, "5-9": 1, "10-19": 0, ">=20": 0}
+    assert gap_histogram([])[1] == 0
 
 
 def test_bad_fault_spec_is_refused():

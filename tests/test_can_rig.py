@@ -464,6 +464,7 @@ def test_status_fields_are_flat_numbers(channel):
 def test_config_defaults_match_the_issue():
     c = CanConfig()
     assert c.watchdog_periods == 5
+    assert c.pilot_watchdog_periods == 5 and c.max_age == 3  # the loopback tuning did not loosen them
     assert set(REJECT_KINDS) <= set(CanPlant().counters)
 
 
@@ -511,3 +512,27 @@ def test_bus_reader_survives_recv_and_handler_exceptions(channel):
         tx.shutdown()
         bus.shutdown()
     assert not reader.alive
+
+
+def test_start_freezes_the_garbage_collector_unless_told_not_to(channel):
+    import gc
+
+    emu = _emulator(channel)
+    try:
+        gc.unfreeze()
+        plant = CanPlant(channel=channel, gc_freeze=False, **LOCKSTEP)
+        plant.start()
+        plant.stop()
+        assert gc.get_freeze_count() == 0
+        plant = CanPlant(channel=channel, **LOCKSTEP)
+        plant.start()
+        assert gc.get_freeze_count() > 1000  # modules, the DBC, the emulator: out of the collector's view
+        assert plant.missed_periods == 0
+        plant.read(0.0, 1e-3)
+        plant.read(0.0, 1e-3)  # no command in between: no new JointState
+        assert plant.missed_periods == 1
+        plant.stop()
+    finally:
+        emu.stop()
+    with pytest.raises(ParameterError, match="CanConfig.gc_freeze"):
+        CanConfig(gc_freeze="yes")

@@ -8,6 +8,7 @@ which picks the format from the suffix: ``.blf`` (Vector BLF), ``.log``
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 from pathlib import Path
@@ -48,6 +49,14 @@ class CanLog:
             self._q.put(msg)
 
     def _run(self) -> None:
+        # Disk I/O is not real-time work: started from the engine's SCHED_FIFO threads, this thread
+        # would inherit their policy and compete with the control thread and the bus reader.
+        if hasattr(os, "sched_setscheduler"):
+            try:
+                if os.sched_getscheduler(0) != os.SCHED_OTHER:
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
         q, writer = self._q, self._writer
         while True:
             msg = q.get()

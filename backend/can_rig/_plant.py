@@ -24,6 +24,7 @@ class reports the present condition; the latch is the engine's.
 
 from __future__ import annotations
 
+import gc
 import math
 import threading
 import time
@@ -82,6 +83,7 @@ class CanConfig(Validated):
     rx_wait: float = param(0.0, lo=0.0, hi=1.0, unit="s", doc="read() waits up to this long for a JointState newer than the last (0: live, take the newest; lockstep runs against the emulator want 0.05-0.1)")
     start_timeout: float = param(1.0, lo=0.0, hi=60.0, unit="s", doc="start() waits this long for the rig's first JointState")
     rtt_samples: int = param(200_000, lo=0, hi=10_000_000, doc="round-trip times kept for rtt_stats()")
+    gc_freeze: bool = param(True, doc="start() runs gc.collect() and gc.freeze() before the reader starts, so a later full garbage collection (~10-15 ms with the GIL held in the engine process) scans only what the trial allocates")
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,6 +224,11 @@ class CanPlant:
                 raise self._fault(f"can_bus_error: cannot open {self.interface}:{self.channel}: {type(exc).__name__}: {exc}") from exc
         if self._log_path is not None:
             self.start_log(self._log_path)
+        if self.config.gc_freeze:
+            # before the reader exists and before the first tick: everything alive now (modules,
+            # the DBC, the engine that is about to run) leaves the cyclic collector's view
+            gc.collect()
+            gc.freeze()
         self._running = True
         self._reader = BusReader(self._bus, self._on_message, self._on_error, name="can-rx").start()
         self._send_heartbeat("boot")
@@ -418,6 +425,11 @@ class CanPlant:
             return {"n": 0, "p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
         r = self._rtt[:n] * 1e3
         return {"n": int(self._rtt_n), "p50_ms": float(np.percentile(r, 50)), "p99_ms": float(np.percentile(r, 99)), "max_ms": float(r.max())}
+
+    @property
+    def missed_periods(self) -> int:
+        """Consecutive reads without a new valid JointState, up to the last read (0: the last read had one)."""
+        return self._missed
 
     def rejected(self) -> int:
         """Frames rejected so far (all REJECT_KINDS)."""
