@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from .params import ParameterError, Validated, param
+from .params import ParameterError, Validated, param, spec
 
 __all__ = ["Gains", "GainChange", "GainStore", "ParameterError"]
 
@@ -58,7 +58,7 @@ class GainChange:
 
 
 class GainStore:
-    """Thread-safe holder of the current :class:`Gains`.
+    """Thread-safe holder of the current :class:`Gains` (or of any other Validated record).
 
     Readers take ``store.current`` without locking (an atomic reference read);
     writers go through :meth:`update`, which validates the whole new value
@@ -66,7 +66,7 @@ class GainStore:
     the list of changes.
     """
 
-    def __init__(self, gains: Gains | None = None) -> None:
+    def __init__(self, gains: Validated | None = None) -> None:
         self._current = gains if gains is not None else Gains()
         self._lock = threading.Lock()
         self._listeners: list[Callable[[list[GainChange]], None]] = []
@@ -87,7 +87,7 @@ class GainStore:
             now = time.time()
             log = [
                 GainChange(now, source, k, getattr(old, k), getattr(new, k))
-                for k in _FIELDS
+                for k, _ in spec(new)
                 if getattr(old, k) != getattr(new, k)
             ]
             self._current = new

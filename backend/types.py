@@ -6,7 +6,7 @@ shape ``(n_joints,)`` for multi-joint legs; the field names are the same.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Union
 
 import numpy as np

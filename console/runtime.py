@@ -31,12 +31,12 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from backend.gains import GainChange, GainStore
-from backend.params import ParameterError, param, spec
+from backend.params import ParameterError, param
 from backend.realtime import RATE_MAX, RATE_MIN
 from backend.safety import FAULT_CODES
 from backend.telemetry import SAMPLE_DTYPE, CommandClient, CommandError, SampleRing, StatusBlock
@@ -92,33 +92,8 @@ class Event:
         return dataclasses.asdict(self)
 
 
-class LiveStore:
-    """A GainStore-like holder for any Validated record (the simulation knobs)."""
-
-    def __init__(self, value) -> None:
-        self._current = value
-        self._lock = threading.Lock()
-        self._listeners: list[Callable[[list[GainChange]], None]] = []
-        self.history: list[GainChange] = []
-
-    @property
-    def current(self):
-        return self._current
-
-    def subscribe(self, fn: Callable[[list[GainChange]], None]) -> None:
-        self._listeners.append(fn)
-
-    def update(self, source: str, **changes: Any) -> list[GainChange]:
-        with self._lock:
-            old = self._current
-            new = old.replace(**changes)
-            now = time.time()
-            log = [GainChange(now, source, k, getattr(old, k), getattr(new, k)) for k, _ in spec(new) if getattr(old, k) != getattr(new, k)]
-            self._current = new
-            self.history.extend(log)
-        for fn in self._listeners:
-            fn(log)
-        return log
+LiveStore = GainStore
+"""The simulation knobs live in the same kind of store as the gains (validated, logged, atomic)."""
 
 
 class _History:

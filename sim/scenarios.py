@@ -8,8 +8,7 @@ into an :class:`~backend.engine.Engine`; ``run_trial`` runs it in lockstep into 
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np

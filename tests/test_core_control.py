@@ -2,7 +2,6 @@
 
 import csv
 import json
-import math
 import pathlib
 import re
 import subprocess
@@ -15,7 +14,7 @@ from backend.control import AccelParams, DmpParams, LegModel, MipController, Pre
 from backend.gains import Gains, GainStore
 from backend.params import ParameterError
 from backend.safety import Safety, SafetyLimits
-from backend.types import Command, PlantState, Prediction
+from backend.types import Command, PlantState
 from sim.scenarios import TABLE1, build_engine, metrics, run_trial
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

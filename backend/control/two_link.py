@@ -19,7 +19,6 @@ heel strike are shared exactly.
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
