@@ -642,6 +642,14 @@ class _ClientBus(can.BusABC):
             if buf:
                 self._write(buf)
 
+    def kick(self, reason: str) -> None:
+        """Close the connection from the rig's side (a close frame, then no more writes)."""
+        self.closed.set()
+        try:
+            self._ws.close(1001, reason)
+        except OSError:
+            pass
+
     def shutdown(self) -> None:
         self.closed.set()
         super().shutdown()
@@ -673,6 +681,8 @@ class RemoteRigServer:
 
         self.emulator = emulator
         self._closing = threading.Event()
+        self._client_lock = threading.Lock()
+        self._client: _ClientBus | None = None
         outer = self
 
         class _Handler(ClientRequestHandler):
@@ -692,11 +702,18 @@ class RemoteRigServer:
                     return
                 proto.send("bus_response", {"channel_info": "mipexo rig emulator"})
                 bus = _ClientBus(ws, proto, f"mipexo rig emulator for {self.address_string()}")
+                with outer._client_lock:
+                    old, outer._client = outer._client, bus
+                if old is not None:
+                    old.kick("another host connected")  # its host sees the websocket close: can_bus_error
                 outer.emulator.attach(bus)
                 try:
                     while not bus.closed.wait(0.2) and not outer._closing.is_set():
                         pass
                 finally:
+                    with outer._client_lock:
+                        if outer._client is bus:
+                            outer._client = None
                     outer.emulator.detach(bus)
                     bus.shutdown()
                     try:

@@ -101,3 +101,30 @@ def test_gap_histogram():
 def test_bad_fault_spec_is_refused():
     r = subprocess.run([sys.executable, "-m", "console.cli", "rig-emulator", "--port", "0", "--fault", "explode@1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--fault" in r.stderr
+
+
+def test_one_emulator_serves_one_host_after_another():
+    proc, url = _spawn()
+    try:
+        for _ in range(2):  # a console runs trial after trial: each start() is a new connection
+            plant = CanPlant(interface="remote", channel=url, rx_wait=0.2)
+            eng = build_engine(controller="mip", plant=plant)
+            eng.start()
+            for _ in range(200):
+                eng.tick()
+            eng.stop()
+            assert eng.safety.fault is None, eng.safety.fault_detail
+            assert plant.rtt_stats()["n"] >= 199
+        first = CanPlant(interface="remote", channel=url, rx_wait=0.2)
+        first.start()
+        second = CanPlant(interface="remote", channel=url, rx_wait=0.2)
+        second.start()  # replaces the first host
+        eng = build_engine(controller="mip", plant=second)
+        for _ in range(100):
+            eng.tick()
+        assert eng.safety.fault is None, eng.safety.fault_detail
+        second.stop()
+        first.stop()
+    finally:
+        out = _stop(proc)
+    assert "Traceback" not in out, out

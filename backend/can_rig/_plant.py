@@ -385,7 +385,11 @@ class CanPlant:
             try:
                 bus.shutdown()
             except Exception:
-                pass
+                # e.g. python-can-remote's RemoteBus when the server closed the websocket first
+                # (ValueError from select on a closed socket): the bus is gone either way, so
+                # BusABC.__del__ must not try again at garbage collection
+                if hasattr(bus, "_is_shutdown"):
+                    bus._is_shutdown = True
         self._bus = None
 
     # -- operator actions ------------------------------------------------------
