@@ -536,3 +536,37 @@ def test_start_freezes_the_garbage_collector_unless_told_not_to(channel):
         emu.stop()
     with pytest.raises(ParameterError, match="CanConfig.gc_freeze"):
         CanConfig(gc_freeze="yes")
+
+
+def test_the_log_writer_leaves_sched_fifo_to_the_real_time_threads(tmp_path):
+    import os
+    import threading
+
+    from backend.can_rig._log import CanLog
+
+    if not hasattr(os, "sched_setscheduler"):
+        pytest.skip("no sched_setscheduler here")
+    box = {}
+
+    def fifo_thread():  # like the engine's command thread: SCHED_FIFO, starts the log
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except OSError:
+            box["skip"] = True
+            return
+        log = CanLog(tmp_path / "t.log")
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            policy = os.sched_getscheduler(log._thread.native_id)
+            if policy == os.SCHED_OTHER:
+                break
+            time.sleep(0.01)
+        box["policy"] = policy
+        log.close()
+
+    th = threading.Thread(target=fifo_thread)
+    th.start()
+    th.join(5)
+    if box.get("skip"):
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert box["policy"] == os.SCHED_OTHER
