@@ -28,6 +28,7 @@ state can still be read from shared memory, then stops the plant and exits.
 from __future__ import annotations
 
 import collections
+import gc
 import os
 import sys
 import threading
@@ -53,6 +54,13 @@ ACCEL_CUTOFF_HZ = 50.0
 
 LEGS = ("1dof", "two-link")
 """Legs the engine can run: the 1-DOF knee (sim.scenarios) and the HUALEX two-link leg (sim.two_link)."""
+
+
+def _settle_heap() -> None:
+    """Collect now and freeze what survives, so no full collection of the trial's
+    long-lived objects lands on a deadline (a full GC pause measured 11-15 ms here)."""
+    gc.collect()
+    gc.freeze()
 
 
 @dataclass(frozen=True)
@@ -224,6 +232,10 @@ class EngineHost:
         self.running = True
         self.rt = None
         self._rate_est = 0.0
+        # The learning worker keeps the control thread's SCHED_FIFO on purpose: it holds
+        # the GIL in numpy calls, and a SCHED_OTHER worker preempted while holding it
+        # makes the control thread wait (priority inversion; measured: 991 Hz, p99 0.95 ms,
+        # 533 overruns in 30 s, against 1000 Hz, p99 ~50 us).
         self.learn_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="learn")
         self.parent = os.getppid()
         self.server = CommandServer(rx, tx, self.handle, on_heartbeat=self.heartbeat.beat, on_closed=self.heartbeat.cut)
@@ -428,6 +440,7 @@ class EngineHost:
             warm.stop()
         except Exception:
             pass
+        _settle_heap()
         return engine
 
     def _warm_up(self, spec: TrialSpec, leg, sensors) -> None:
@@ -455,6 +468,7 @@ class EngineHost:
             warm.stop()
         except Exception:
             pass
+        _settle_heap()
 
     def cmd_stop_trial(self, msg: dict) -> dict:
         def stop() -> dict:
