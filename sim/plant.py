@@ -8,13 +8,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.params import Validated, param
+from backend.params import ParameterError, Validated, param
 from backend.types import Command, PlantState
 
 from .leg import LegParams, rk4_step
 from .pilots import MultiPilot, SinePilot
 
-__all__ = ["SensorParams", "SimPlant", "TrueState"]
+__all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing"]
+
+
+def check_timing(owner: str, dt: float, substeps: int) -> None:
+    """Refuse a control period or an RK4 sub-step count a simulated plant cannot honour."""
+    if not (isinstance(dt, (int, float)) and 1e-4 <= dt <= 0.02):
+        raise ParameterError(f"{owner}.dt", dt, "in [0.0001, 0.02] s")
+    if not (isinstance(substeps, int) and 1 <= substeps <= 100):
+        raise ParameterError(f"{owner}.substeps", substeps, "an integer in [1, 100]")
 
 
 @dataclass(frozen=True)
@@ -66,14 +74,7 @@ class SimPlant:
         dt: float = 1e-3,
         substeps: int = 1,
     ) -> None:
-        if not (1e-4 <= dt <= 0.02):
-            from backend.params import ParameterError
-
-            raise ParameterError("SimPlant.dt", dt, "in [0.0001, 0.02] s")
-        if not (isinstance(substeps, int) and 1 <= substeps <= 100):
-            from backend.params import ParameterError
-
-            raise ParameterError("SimPlant.substeps", substeps, "an integer in [1, 100]")
+        check_timing("SimPlant", dt, substeps)
         self.pilot = pilot if pilot is not None else SinePilot()
         self.leg = leg if leg is not None else LegParams()
         self.sensors = sensors if sensors is not None else SensorParams()

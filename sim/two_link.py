@@ -42,7 +42,7 @@ from backend.params import ParameterError
 from backend.types import Command, PlantState
 
 from .gait import GaitParams, GaitPilot
-from .plant import SensorParams
+from .plant import SensorParams, check_timing
 
 __all__ = [
     "TwoLinkParams",
@@ -160,10 +160,7 @@ class TwoLinkPlant:
         dt: float = 1e-3,
         substeps: int = 1,
     ) -> None:
-        if not (1e-4 <= dt <= 0.02):
-            raise ParameterError("TwoLinkPlant.dt", dt, "in [0.0001, 0.02] s")
-        if not (isinstance(substeps, int) and 1 <= substeps <= 100):
-            raise ParameterError("TwoLinkPlant.substeps", substeps, "an integer in [1, 100]")
+        check_timing("TwoLinkPlant", dt, substeps)
         self.pilot = pilot if pilot is not None else GaitPilot(GaitParams())
         self.leg = leg if leg is not None else TwoLinkParams()
         self.sensors = sensors if sensors is not None else SensorParams()
