@@ -14,7 +14,7 @@ from ..params import ParameterError
 from ..types import Command, PlantState, Prediction
 from .sac import AccelEstimator, AccelParams, LegModel
 
-__all__ = ["MipController", "ModeBlend", "CONTROLLER_MODES"]
+__all__ = ["MipController", "BlendedController", "ModeBlend", "CONTROLLER_MODES"]
 
 CONTROLLER_MODES = ("mip", "sac")
 
@@ -52,7 +52,33 @@ class ModeBlend:
         return w
 
 
-class MipController:
+class BlendedController:
+    """The face both controllers share: a name, the MIP/SAC mode and its blended switch.
+
+    Subclasses set ``self.accel`` and ``self.blend`` in ``__init__``.
+    """
+
+    accel: AccelEstimator
+    blend: ModeBlend
+
+    @property
+    def name(self) -> str:
+        return self.blend.mode
+
+    @property
+    def mode(self) -> str:
+        return self.blend.mode
+
+    def set_mode(self, mode: str, *, immediate: bool = False) -> None:
+        """Switch to "mip" or "sac"; the predictor torque is blended over ``switch_time``."""
+        self.blend.set_mode(mode, immediate=immediate)
+
+    def reset(self) -> None:
+        self.accel.reset()
+        self.blend.reset()
+
+
+class MipController(BlendedController):
     """MIP / SAC for the 1-DOF leg.
 
     Args:
@@ -85,22 +111,6 @@ class MipController:
         self.plant_J, self.plant_B = plant_J, plant_B
         self.accel = AccelEstimator(self.accel_params, dt)
         self.blend = ModeBlend(mode, dt, switch_time)
-
-    @property
-    def name(self) -> str:
-        return self.blend.mode
-
-    @property
-    def mode(self) -> str:
-        return self.blend.mode
-
-    def set_mode(self, mode: str, *, immediate: bool = False) -> None:
-        """Switch to "mip" or "sac"; the predictor torque is blended over ``switch_time``."""
-        self.blend.set_mode(mode, immediate=immediate)
-
-    def reset(self) -> None:
-        self.accel.reset()
-        self.blend.reset()
 
     def step(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
         th, dth = state.theta, state.dtheta

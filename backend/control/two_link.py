@@ -28,7 +28,7 @@ from ..params import ParameterError
 from ..types import Command, PlantState, Prediction
 from .dmp import DmpParams
 from .predictor import DmpPredictor, PredictorParams
-from .mip import ModeBlend
+from .mip import BlendedController, ModeBlend
 from .sac import AccelEstimator, AccelParams
 from .two_link_model import TwoLinkParams, joint_terms
 
@@ -43,7 +43,7 @@ def sac_torque(x, dx, ddx, model: TwoLinkParams, alpha: float, gravity_model: Tw
     return G + c * (M @ np.asarray(ddx, dtype=float) + C + B * np.asarray(dx, dtype=float))
 
 
-class TwoLinkController:
+class TwoLinkController(BlendedController):
     """MIP / SAC for the two-link leg (one class; the mode can switch during a trial).
 
     Args:
@@ -81,21 +81,6 @@ class TwoLinkController:
         self._B_hat = np.array([model.B1, model.B2])
         self._B = None if plant is None else np.array([plant.B1, plant.B2])
         self.blend = ModeBlend(mode, self.dt, self.switch_time)
-
-    @property
-    def name(self) -> str:
-        return self.blend.mode
-
-    @property
-    def mode(self) -> str:
-        return self.blend.mode
-
-    def set_mode(self, mode: str, *, immediate: bool = False) -> None:
-        self.blend.set_mode(mode, immediate=immediate)
-
-    def reset(self) -> None:
-        self.accel.reset()
-        self.blend.reset()
 
     def step(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
         x = np.asarray(state.theta, dtype=float)
