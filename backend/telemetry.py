@@ -92,6 +92,19 @@ _MAGIC = 0x6D69706578_6F02  # "mipexo", version 2 (per-joint columns)
 _HDR = 8  # int64 header words: magic, capacity, write count, record size, 4 spare
 
 
+def _release(shm: shared_memory.SharedMemory, owner: bool) -> None:
+    """Close a mapping (tolerating exported views) and, for its owner, unlink the segment."""
+    try:
+        shm.close()
+    except BufferError:
+        pass
+    if owner:
+        try:
+            shm.unlink()
+        except FileNotFoundError:
+            pass
+
+
 def attach_shm(name: str, *, untrack: bool = True) -> shared_memory.SharedMemory:
     """Attach to an existing segment, by default without handing it to this process's resource tracker.
 
@@ -168,15 +181,7 @@ class SampleRing:
         """Drop the mapping; the owner also unlinks the segment."""
         self.records = None  # type: ignore[assignment]
         self.hdr = None  # type: ignore[assignment]
-        try:
-            self.shm.close()
-        except BufferError:
-            pass
-        if self.owner:
-            try:
-                self.shm.unlink()
-            except FileNotFoundError:
-                pass
+        _release(self.shm, self.owner)
 
 
 class RingReader:
@@ -314,15 +319,7 @@ class StatusBlock:
     def close(self) -> None:
         self._seq = None  # type: ignore[assignment]
         self.values = None  # type: ignore[assignment]
-        try:
-            self.shm.close()
-        except BufferError:
-            pass
-        if self.owner:
-            try:
-                self.shm.unlink()
-            except FileNotFoundError:
-                pass
+        _release(self.shm, self.owner)
 
 
 class CommandError(RuntimeError):

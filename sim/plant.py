@@ -14,7 +14,17 @@ from backend.types import Command, PlantState
 from .leg import LegParams, rk4_step
 from .pilots import MultiPilot, SinePilot
 
-__all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing"]
+__all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing", "delayed"]
+
+
+def delayed(line: deque, state: PlantState, ticks: int) -> PlantState:
+    """The measurement ``ticks`` control periods old (the newest before ``ticks`` have passed)."""
+    if ticks == 0:
+        return state
+    line.append(state)
+    if len(line) > ticks:
+        return line.popleft()
+    return line[0]
 
 
 def check_timing(owner: str, dt: float, substeps: int) -> None:
@@ -145,13 +155,7 @@ class SimPlant:
             v = v + s.velocity_noise * float(self._rng.standard_normal())
         if s.torque_noise:
             tau_h = tau_h + s.torque_noise * float(self._rng.standard_normal())
-        state = PlantState(t=t, theta=x, dtheta=v, theta_h=xh, dtheta_h=vh, tau_h=tau_h, gait_event=event)
-        if s.delay_ticks == 0:
-            return state
-        self._delay.append(state)
-        if len(self._delay) > s.delay_ticks:
-            return self._delay.popleft()
-        return self._delay[0]
+        return delayed(self._delay, PlantState(t=t, theta=x, dtheta=v, theta_h=xh, dtheta_h=vh, tau_h=tau_h, gait_event=event), s.delay_ticks)
 
     def describe(self) -> dict:
         return {

@@ -42,7 +42,7 @@ from backend.params import ParameterError
 from backend.types import Command, PlantState
 
 from .gait import GaitParams, GaitPilot
-from .plant import SensorParams, check_timing
+from .plant import SensorParams, check_timing, delayed
 
 __all__ = [
     "TwoLinkParams",
@@ -232,12 +232,7 @@ class TwoLinkPlant:
         if s.torque_noise:
             taum = tau_h + s.torque_noise * self._rng.standard_normal(2)
         state = PlantState(t=t, theta=xm, dtheta=vm, theta_h=xh, dtheta_h=vh, tau_h=taum, gait_event=event, stance=stance)
-        if s.delay_ticks == 0:
-            return state
-        self._delay.append(state)
-        if len(self._delay) > s.delay_ticks:
-            return self._delay.popleft()
-        return self._delay[0]
+        return delayed(self._delay, state, s.delay_ticks)
 
     def energy(self) -> float:
         """Mechanical energy of the exoskeleton leg now (J)."""
