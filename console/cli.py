@@ -18,6 +18,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("console.bench_cmd", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
     "replay": ("console.replay_cmd", "open a recorded .rrd in the Rerun viewer"),
     "rig-emulator": ("console.rig_cmd", "run the simulated leg behind the CAN protocol"),
+    "sweep": ("console.study.sweep_cmd", "run a study's points (grid x random x seeds) on Dask into DIR/results.parquet"),
+    "tune": ("console.study.tune_cmd", "tune gains with Optuna over a set of conditions, under safety constraints"),
+    "study": ("console.study.report_cmd", "study tools: `study report DIR` draws a study's PNGs and one HTML page"),
 }
 
 

@@ -20,7 +20,7 @@ import math
 import time
 from typing import Any
 
-__all__ = ["LEGS", "POINT_KEYS", "check_set_key", "run_point", "METRIC_COLUMNS", "CYCLE_COLUMNS"]
+__all__ = ["LEGS", "POINT_KEYS", "check_set_key", "run_point", "gains_of", "METRIC_COLUMNS", "CYCLE_COLUMNS"]
 
 LEGS = ("1dof", "two-link")
 POINT_KEYS = ("controller", "model_error", "pilot", "preset", "predictor", "accel")
@@ -47,6 +47,15 @@ def check_set_key(key: str) -> None:
     fields = dict(spec(OVERRIDABLE[section]))
     if name not in fields:
         raise ParameterError(f"study key {key!r}", key, f"a field of {section}: " + ", ".join(fields))
+
+
+def gains_of(set_items: list[str]) -> dict[str, float]:
+    """Every gain (the controller's defaults, then ``gains.*`` of ``set_items``) as {field: value}."""
+    from backend.gains import Gains
+    from sim.scenarios import parse_overrides
+
+    g = parse_overrides([s for s in set_items if s.startswith("gains.")], {"gains": Gains()})["gains"]
+    return g.to_dict()
 
 
 def run_point(point: dict[str, Any]) -> dict[str, Any]:
