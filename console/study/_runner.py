@@ -53,7 +53,7 @@ def _row(point: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
 def local_client(*, scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A Dask ``Client``: to ``scheduler`` (``tcp://HOST:8786``), or to a loopback LocalCluster.
 
-    The LocalCluster listens on 127.0.0.1 only, has no dashboard, and runs
+    The LocalCluster listens on 127.0.0.1 only (its HTTP server on a free loopback port), and runs
     ``workers`` processes (default: one per core) of one thread each.
     """
     from distributed import Client, LocalCluster
@@ -71,7 +71,7 @@ def local_client(*, scheduler: str | None = None, workers: int | None = None) ->
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",  # the scheduler's HTTP server, on loopback and a free port
         silence_logs=40,  # logging.ERROR
     ) as cluster, Client(cluster) as client:
         yield client

@@ -147,10 +147,10 @@ def _distributions(ts: TuneSpec) -> dict:
 def _sampler(ts: TuneSpec):
     import optuna
 
-    cons = lambda ft: ft.user_attrs.get("constraints", (1.0, 1.0, 1.0))  # noqa: E731
     if ts.sampler in ("grid", "random"):  # grid: every candidate is enqueued (see _enqueue_grid)
         return optuna.samplers.RandomSampler(seed=ts.seed)
-    return optuna.samplers.TPESampler(seed=ts.seed, constraints_func=cons, n_startup_trials=min(10, max(2, ts.n_trials // 4)))
+    # constraints reach TPE through Trial.set_constraint (Optuna >= 5)
+    return optuna.samplers.TPESampler(seed=ts.seed, n_startup_trials=min(10, max(2, ts.n_trials // 4)))
 
 
 def _conditions(spec: StudySpec, controller: str, extra: list[str]) -> list[dict]:
@@ -226,6 +226,8 @@ def tune(
                 rows = client.gather(futs)
                 obj, cons = _judge(rows, base, ts)
                 trial.set_user_attr("constraints", list(cons))
+                for name, c in zip(("faults", "saturation", "peak"), cons):
+                    trial.set_constraint(name, c)
                 trial.set_user_attr("feasible", all(c <= 0 for c in cons))
                 for m in ("rmse", "rmse_steady", "tau_h_rms", "tau_h_peak"):
                     vals = [r[m] for r in rows if r[m] is not None]
