@@ -14,6 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--live", action="store_true", help="benchmark the live console (engine process + console + headless browser)")
     p.add_argument("--can", action="store_true", help="benchmark the CAN round trip (virtual bus and loopback transport)")
+    p.add_argument("--sweep", action="store_true", help="benchmark studies: Dask overhead per point, 2 vs 1 workers, simulated s per wall s")
     p.add_argument("--duration", type=float, default=60.0, help="--live: seconds to run (default 60)")
     p.add_argument("--repeat", type=int, default=5, help="offline: repetitions of each timing (default 5)")
 
@@ -98,7 +99,12 @@ def run(args: argparse.Namespace) -> int:
         from console.bench_can import run_can
 
         doc["can"] = run_can(args)
-    if not (args.live or args.can):
+    if args.sweep:
+        from console.study._bench import format_sweep, sweep_bench
+
+        doc["sweep"] = sweep_bench()
+        print(format_sweep(doc["sweep"]))
+    if not (args.live or args.can or args.sweep):
         doc["offline"] = r = offline(args.repeat)
         print("controller tick (predictor + controller + safety), us:")
         for k, v in r["tick_us"].items():

@@ -156,7 +156,7 @@ def test_report_draws_pngs_and_one_self_contained_page(client2, tmp_path):
     run_study(spec, tmp_path / "s", client=client2)
     rep = report(tmp_path / "s")
     names = {p.name for p in rep.figures}
-    assert {"heatmap_ratio.png", "heatmap_tau_h.png", "model_error.png", "learning.png"} <= names
+    assert {"heatmap_ratio.png", "heatmap_tau_h.png", "model_error_k_s.png", "model_error_alpha.png", "learning.png"} <= names
     for p in rep.figures:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     page = rep.html.read_text()

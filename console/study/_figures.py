@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["mean_by", "heatmap", "model_error_curves", "pareto", "learning_curves", "UNITS", "label"]
+__all__ = ["mean_by", "heatmap", "model_error_curves", "pareto", "tradeoff", "learning_curves", "UNITS", "label"]
 
 UNITS = {
     "model_error": "model error e (J_hat = (1-e) J)",
@@ -121,11 +121,15 @@ def model_error_curves(rows: list[dict], path: Path, *, curve: str, metric: str,
         if len(pts) >= 2:
             ax.plot(*zip(*pts), "o-", label=f"MIP {curve} = {cv:g}" if curve else "MIP")
             slopes.append((cv, (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0]), pts[0][1], pts[-1][1]))
-    sac = mean_by(rows, ("model_error",), metric, controller="sac", **{k: v for k, v in fixed.items() if k != curve})
+    sac_at = dict(fixed)
+    if curve:  # SAC once, at the middle value of the curve key
+        cvs = _values(rows, curve)
+        sac_at[curve] = cvs[len(cvs) // 2]
+    sac = mean_by(rows, ("model_error",), metric, controller="sac", **sac_at)
     pts = [(e, sac[(e,)]) for e in es if (e,) in sac]
     if len(pts) >= 2:
         ax.plot(*zip(*pts), "k--", label="SAC")
-        slopes.append(("SAC", (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0]), pts[0][1], pts[-1][1]))
+        slopes.append((f"SAC ({curve} {sac_at[curve]:g})" if curve else "SAC", (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0]), pts[0][1], pts[-1][1]))
     ax.set_xlabel(label("model_error"))
     ax.set_ylabel(label(metric))
     ax.set_title(f"{metric} against model error" + (" at " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items()) if fixed else ""), fontsize=9)
@@ -133,8 +137,9 @@ def model_error_curves(rows: list[dict], path: Path, *, curve: str, metric: str,
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return "dependency on the model, d(" + metric + ")/de from e = " + f"{es[0]:g} to {es[-1]:g}: " + "; ".join(
-        (f"{curve} {cv:g}" if not isinstance(cv, str) else cv) + f": {s:.3g} ({a:.3g} -> {b:.3g})" for cv, s, a, b in slopes
+    at = (" at " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())) if fixed else ""
+    return f"dependency on the model{at}, d({metric})/de from e = {es[0]:g} to {es[-1]:g}: " + "; ".join(
+        (cv if isinstance(cv, str) else f"{curve} {cv:g}" if curve else "MIP") + f": {s:.3g} ({a:.3g} -> {b:.3g})" for cv, s, a, b in slopes
     )
 
 
@@ -147,7 +152,7 @@ def _front(pts: list[tuple[float, float, Any]]) -> list[tuple[float, float, Any]
     return front
 
 
-def pareto(rows: list[dict], path: Path, *, x: str = "rmse", y: str = "tau_h_rms", title: str) -> str | None:
+def pareto(rows: list[dict], path: Path, *, x: str = "rmse", y: str = "tau_h_rms", title: str, ylabel: str | None = None) -> str | None:
     """Scatter of ``x`` against ``y`` (feasible filled, infeasible hollow) and the feasible Pareto front."""
     plt = _plt()
     pts = [(float(r[x]), float(r[y]), r) for r in rows if r.get(x) is not None and r.get(y) is not None]
@@ -164,14 +169,59 @@ def pareto(rows: list[dict], path: Path, *, x: str = "rmse", y: str = "tau_h_rms
     if front:
         ax.plot([p[0] for p in front], [p[1] for p in front], "k-", lw=1.2, label=f"Pareto front ({len(front)})")
     ax.set_xscale("log")
+    ax.set_yscale("log")
     ax.set_xlabel(label(x))
-    ax.set_ylabel(label(y))
+    ax.set_ylabel(ylabel or label(y))
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return f"{title}: {len(pts)} points, {len(front)} on the front, {x} {front[0][0]:.3g} .. {front[-1][0]:.3g}, {y} {front[-1][1]:.3g} .. {front[0][1]:.3g}" if front else title
+
+
+def tradeoff(rows: list[dict], path: Path, *, keys: list[str], metric: str) -> str | None:
+    """One point per setting of ``keys`` (MIP): ``metric`` with the exact model against its growth with model error.
+
+    x: ``metric`` at the smallest model error (tracking); y: its slope up to the
+    largest model error (the dependency on the model). SAC's point is drawn for reference.
+    """
+    plt = _plt()
+    es = _values(rows, "model_error")
+    if len(es) < 2 or not keys:
+        return None
+    e0, e1 = es[0], es[-1]
+    mip = mean_by(rows, (*keys, "model_error"), metric, controller="mip")
+    pts = []
+    for k, v in mip.items():
+        if k[-1] == e0 and (*k[:-1], e1) in mip:
+            pts.append((v, (mip[(*k[:-1], e1)] - v) / (e1 - e0), k[:-1]))
+    if len(pts) < 2:
+        return None
+    front = _front(pts)
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), constrained_layout=True)
+    ax.scatter([p[0] for p in pts], [p[1] for p in pts], s=16, c="tab:blue", label="MIP settings")
+    ax.plot([p[0] for p in front], [p[1] for p in front], "k-", lw=1.2, label=f"Pareto front ({len(front)})")
+    for p in front:
+        ax.annotate(", ".join(f"{v:g}" for v in p[2]), (p[0], p[1]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    sac = mean_by(rows, ("model_error",), metric, controller="sac")
+    if (e0,) in sac and (e1,) in sac:
+        ax.scatter([sac[(e0,)]], [(sac[(e1,)] - sac[(e0,)]) / (e1 - e0)], marker="s", c="k", label="SAC (mean over its settings)")
+    ax.set_xlabel(f"{label(metric)} at model error {e0:g}")
+    ax.set_ylabel(f"d({metric})/de, e = {e0:g} -> {e1:g} (rad)")
+    ax.set_title("tracking against dependency on the model; labels: " + ", ".join(keys), fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    best_x, best_y = min(pts, key=lambda p: p[0]), min(pts, key=lambda p: p[1])
+    worst_y = max(pts, key=lambda p: p[1])
+    name = lambda p: ", ".join(f"{k} {v:g}" for k, v in zip(keys, p[2]))  # noqa: E731
+    return (
+        f"{len(pts)} MIP settings, {len(front)} on the front; best tracking {best_x[0]:.3g} rad at {name(best_x)} (slope {best_x[1]:.3g}); "
+        f"least dependency {best_y[1]:.3g} rad per unit error at {name(best_y)} ({best_y[0]:.3g} rad exact); "
+        f"most dependency {worst_y[1]:.3g} at {name(worst_y)}"
+    )
 
 
 def learning_curves(picked: list[tuple[str, dict]], path: Path) -> str | None:

@@ -1,5 +1,8 @@
 """``mipexo study report DIR``: a study folder's PNGs and one self-contained HTML page.
 
+Options default to the study file's ``[report]`` table (``x``, ``y``, ``facet``,
+``curve``, ``metric``), which ``sweep`` and ``tune`` copy into ``DIR/spec.toml``.
+
 The page embeds every picture as a data URI and carries no script, style sheet
 or font from anywhere else, so it opens offline and can be mailed as one file.
 """
@@ -53,7 +56,8 @@ def report(
     y: str | None = None,
     facet: str | None = None,
     curve: str | None = None,
-    metric: str = "rmse",
+    metric: str | None = None,
+    points: list[str] | None = None,
     out: str | Path | None = None,
 ) -> Report:
     """Draw the figures of ``study_dir`` (results.parquet and/or tune_trials.parquet) into ``out``.
@@ -61,13 +65,17 @@ def report(
     Args:
         x, y: the heatmaps' axes (default: the first two numeric varied keys other than model_error).
         facet: one heatmap panel per value of this key (default: model_error when varied).
-        curve: one curve per value of this key in the model-error plot (default: gains.k_s, else x).
-        metric: the tracking figure of the ratio heatmap and of the curves.
+        curve: one curve per value of this key in the model-error plot (default: one plot per
+            numeric varied key, up to three).
+        metric: the tracking figure of the ratio heatmap and of the curves (default rmse).
+        points: point_ids whose learning curves to draw (default: the best and worst MIP
+            points at the largest model error, and SAC beside the best).
         out: folder of the PNGs and of report.html (default: ``study_dir/report``).
     """
     from backend.params import ParameterError
 
     d = Path(study_dir)
+    x, y, facet, curve, metric = _defaults(d, x=x, y=y, facet=facet, curve=curve, metric=metric)
     res, trials = d / "results.parquet", d / "tune_trials.parquet"
     if not res.exists() and not trials.exists():
         raise ParameterError("DIR", str(d), "a study folder with results.parquet (mipexo sweep) or tune_trials.parquet (mipexo tune)")
@@ -86,7 +94,7 @@ def report(
     x = x or (axes[0] if axes else None)
     y = y or next((k for k in axes if k != x), None)
     facet = facet if facet is not None else ("model_error" if "model_error" in varied and "model_error" not in (x, y) else None)
-    curve = curve or ("gains.k_s" if "gains.k_s" in varied else x)
+    curves = [curve] if curve else axes[:3]
 
     def add(name: str, caption: str | None) -> None:
         if caption is not None:
@@ -97,22 +105,62 @@ def report(
     if ok and x and y:
         if has_both:
             add("heatmap_ratio.png", F.heatmap(ok, dest / "heatmap_ratio.png", x=x, y=y, metric=metric, ratio=True, facet=facet))
-        add("heatmap_tau_h.png", F.heatmap(ok, dest / "heatmap_tau_h.png", x=x, y=y, metric="tau_h_rms", ratio=False, facet=facet))
+        tau = "tau_h_rms_steady" if metric.endswith("_steady") else "tau_h_rms"
+        add("heatmap_tau_h.png", F.heatmap(ok, dest / "heatmap_tau_h.png", x=x, y=y, metric=tau, ratio=False, facet=facet))
     if ok and "model_error" in varied:
-        fixed = {k: _middle(ok, k) for k in varied if k not in ("model_error", curve)}
-        add("model_error.png", F.model_error_curves(ok, dest / "model_error.png", curve=curve, metric=metric, fixed=fixed))
+        for cv in curves or [None]:
+            fixed = {k: _middle(ok, k) for k in varied if k not in ("model_error", cv)}
+            name = f"model_error_{cv.split('.')[-1]}.png" if cv else "model_error.png"
+            add(name, F.model_error_curves(ok, dest / name, curve=cv, metric=metric, fixed=fixed))
     if trials.exists():
         t_rows = pq.read_table(trials).to_pylist()
-        add("pareto_tune.png", F.pareto(t_rows, dest / "pareto_tune.png", title="tuning trials (aggregated over the conditions)"))
+        obj = _tune_objective(d)
+        add("pareto_tune.png", F.pareto(t_rows, dest / "pareto_tune.png", x="rmse_steady", y="objective", ylabel="objective: " + F.label(obj), title="tuning trials (aggregated over the conditions)"))
     mip = [r for r in ok if r.get("controller", "mip") == "mip"]
     if mip:
         worst_e = max(r.get("model_error", 0.0) or 0.0 for r in mip)
         sel = [r for r in mip if (r.get("model_error", 0.0) or 0.0) == worst_e]
-        add("pareto_sweep.png", F.pareto(sel, dest / "pareto_sweep.png", title=f"MIP points of the sweep at model error {worst_e:g}"))
-        add("learning.png", F.learning_curves(_picked(ok, sel, varied), dest / "learning.png"))
+        if "model_error" in varied:
+            add("tradeoff.png", F.tradeoff(ok, dest / "tradeoff.png", keys=axes, metric=metric))
+        else:
+            add("pareto_sweep.png", F.pareto(sel, dest / "pareto_sweep.png", title="MIP points of the sweep"))
+        if points:
+            by_id = {r["point_id"]: r for r in ok}
+            missing = [p for p in points if p not in by_id]
+            if missing:
+                raise ParameterError("--points", missing[0], "point_ids of error-free rows of results.parquet")
+            picked = [(_name(by_id[p], varied), by_id[p]) for p in points]
+        else:
+            picked = _picked(ok, sel, varied)
+        add("learning.png", F.learning_curves(picked, dest / "learning.png"))
     _write_html(rep, d, rows, ok)
     (dest / "captions.json").write_text(json.dumps(rep.captions, indent=2))
     return rep
+
+
+def _defaults(d: Path, **given: str | None) -> tuple:
+    """The options given, else the study file's ``[report]`` table (``DIR/spec.toml``), else None/rmse."""
+    import tomllib
+
+    from backend.params import ParameterError
+
+    table: dict = {}
+    if (d / "spec.toml").exists():
+        table = tomllib.loads((d / "spec.toml").read_text()).get("report", {})
+    for k in table:
+        if k not in given:
+            raise ParameterError(f"[report].{k}", table[k], "one of " + ", ".join(given))
+    out = {k: v if v is not None else table.get(k) for k, v in given.items()}
+    out["metric"] = out["metric"] or "rmse"
+    return out["x"], out["y"], out["facet"], out["curve"], out["metric"]
+
+
+def _tune_objective(d: Path) -> str:
+    import tomllib
+
+    if (d / "spec.toml").exists():
+        return tomllib.loads((d / "spec.toml").read_text()).get("tune", {}).get("objective", "tau_h_rms")
+    return "tau_h_rms"
 
 
 def _name(r: dict, varied: list[str]) -> str:

@@ -202,6 +202,9 @@ def parse_spec(doc: dict[str, Any], *, default_name: str = "study") -> StudySpec
             _check_model_error(where, hi)
     name = st.get("name", default_name)
     tables = {k: v for k, v in doc.items() if k not in ("study", "grid", "random")}
+    for k in tables:
+        if k not in ("tune", "report"):
+            raise ParameterError(f"[{k}]", "table", "one of [study], [grid], [random], [tune], [report]")
     return StudySpec(name=str(name), study=study, grid={k: list(v) for k, v in grid.items()}, random=dict(rand), tables=tables)
 
 

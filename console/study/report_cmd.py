@@ -15,8 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--x", help="heatmap x axis: a varied key (default: the first numeric one other than model_error)")
     r.add_argument("--y", help="heatmap y axis (default: the second)")
     r.add_argument("--facet", help="one heatmap panel per value of this key (default: model_error)")
-    r.add_argument("--curve", help="one curve per value of this key against model error (default: gains.k_s)")
-    r.add_argument("--metric", default="rmse", help="tracking figure of the ratio heatmap and curves (default rmse)")
+    r.add_argument("--curve", help="one curve per value of this key against model error (default: a plot per varied key)")
+    r.add_argument("--points", metavar="ID,ID", help="point_ids whose per-cycle learning curves to draw (default: best, worst, SAC)")
+    r.add_argument("--metric", help="tracking figure of the ratio heatmap and curves (default: the spec's [report] metric, else rmse)")
     r.add_argument("--out", metavar="DIR", help="where the PNGs and report.html go (default: DIR/report)")
 
 
@@ -26,7 +27,10 @@ def run(args: argparse.Namespace) -> int:
     from ._report import report
 
     try:
-        rep = report(args.dir, x=args.x, y=args.y, facet=args.facet, curve=args.curve, metric=args.metric, out=args.out)
+        rep = report(
+            args.dir, x=args.x, y=args.y, facet=args.facet, curve=args.curve, metric=args.metric,
+            points=args.points.split(",") if args.points else None, out=args.out,
+        )
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
@@ -51,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     n = len(spec.points())
     print(f"study {spec.name!r}: {n} points ({' x '.join(f'{k}[{len(v)}]' for k, v in spec.axes.items()) or '1'} x seeds[{len(spec.study['seeds'])}]) -> {out}", file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(args.spec, out / "spec.toml")  # the study file beside its table ([report] defaults, provenance)
     bar = Progress(n)
     res = run_study(spec, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume, progress=lambda i, bad: bar.step(bad))
     bar.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 
 from .sweep_cmd import add_cluster_arguments, load
@@ -25,6 +26,8 @@ def run(args: argparse.Namespace) -> int:
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(args.spec, out / "spec.toml")
     n_cond = len(spec.points())
     print(f"tuning {', '.join(ts.params)} of {ts.controller} for the {ts.aggregate} {ts.objective} over {n_cond} conditions -> {out}", file=sys.stderr)
     try:
