@@ -42,6 +42,7 @@ def sweep_bench(*, n_points: int = 16, duration: float = 4.0, rounds: int = 3) -
     import contextlib
     import statistics
 
+    load0 = os.getloadavg()[0]
     pts = _points(n_points, duration)
     evaluate(pts[0])  # imports and first-call costs out of the way
     times: dict[str, list[float]] = {"direct": [], "dask_1": [], "dask_2": []}
@@ -69,6 +70,7 @@ def sweep_bench(*, n_points: int = 16, duration: float = 4.0, rounds: int = 3) -
     res["dask_overhead_per_point"] = best["dask_1"] / best["direct"] - 1.0
     res["speedup_2_vs_1"] = best["dask_1"] / best["dask_2"]
     res["sim_s_per_wall_s_per_core"] = n_points * duration / best["direct"]
+    res["load_average_1min"] = [load0, os.getloadavg()[0]]
     res["goals"] = dict(GOALS)
     return res
 
@@ -77,7 +79,8 @@ def format_sweep(r: dict) -> str:
     return "\n".join(
         [
             f"sweep throughput: {r['n_points']} points of {r['duration_s']:g} s (1-DOF, MIP, sine, paper's bar) on {r['cores']} cores, "
-            f"best of {r['rounds']} interleaved rounds",
+            f"best of {r['rounds']} interleaved rounds; 1-min load average {r['load_average_1min'][0]:.1f} -> {r['load_average_1min'][1]:.1f}"
+            + ("  (a busy machine: the figures below understate what the code does)" if max(r["load_average_1min"]) > 0.5 * r["cores"] else ""),
             f"  direct loop        {r['direct_s']:6.2f} s  ({1e3 * r['direct_per_point_s']:.1f} ms/point)",
             f"  Dask, 1 worker     {r['dask_1_s']:6.2f} s  ({1e3 * r['dask_1_per_point_s']:.1f} ms/point): "
             f"overhead {100 * r['dask_overhead_per_point']:+.1f} % per point  [goal <= +10 %]",
