@@ -90,7 +90,7 @@ def test_the_emulator_tunes_its_process_and_can_be_told_not_to():
 
 
 def test_gap_histogram():
-    from console.bench_can import gap_histogram
+    from console.bench.can import gap_histogram
 
     hist, longest = gap_histogram([0, 1, 0, 1, 2, 3, 4, 5, 6, 0, 0, 1, 2])
     assert longest == 6

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from console.api import create_app, get_runtime
-from console.runtime import Runtime
+from console.web.api import create_app, get_runtime
+from console.live.runtime import Runtime
 
 
 @pytest.fixture(scope="module")
@@ -219,7 +219,7 @@ def test_view_follows_the_trial_without_errors(rt, client):
     """The viser view (no browser needed) draws frames and status from the running trial."""
     import socket
 
-    from console.view import ConsoleView
+    from console.web.view import ConsoleView
 
     _ensure_idle(client)
     with socket.socket() as s:

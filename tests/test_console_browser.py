@@ -43,9 +43,9 @@ def console(tmp_path_factory):
         if os.environ.get("CI"):  # in CI the browser test must run, not skip
             pytest.fail(msg)
         pytest.skip(msg)
-    from console.api import ApiServerThread, create_app
-    from console.runtime import Runtime
-    from console.view import ConsoleView
+    from console.web.api import ApiServerThread, create_app
+    from console.live.runtime import Runtime
+    from console.web.view import ConsoleView
 
     rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()
     view = ConsoleView(rt, port=_free_port()).start()

@@ -18,7 +18,7 @@ import pytest
 
 from backend.safety import FAULT_CODES
 from backend.telemetry import SampleRing, StatusBlock
-from console.recorder import read_scalars
+from console.recording.recorder import read_scalars
 
 pytestmark = pytest.mark.slow
 
@@ -128,7 +128,7 @@ def test_killing_the_console_makes_the_engine_safe(tmp_path):
 
 def test_silent_console_trips_the_heartbeat_watchdog(tmp_path):
     """The console process alive but its heartbeat stopped (e.g. hung): the engine goes safe after the timeout."""
-    from console.runtime import Runtime
+    from console.live.runtime import Runtime
 
     with Runtime(recordings=tmp_path, record=False, heartbeat_timeout=0.3) as rt:
         rt.start_trial(controller="mip", source="test")

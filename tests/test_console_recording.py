@@ -10,8 +10,8 @@ import warnings
 import numpy as np
 import pytest
 
-from console.recorder import read_scalars
-from console.runtime import Runtime
+from console.recording.recorder import read_scalars
+from console.live.runtime import Runtime
 
 pytestmark = pytest.mark.slow
 

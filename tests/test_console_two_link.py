@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from console.api import JOINT_KEYS, SAMPLE_KEYS, create_app, sample_json
-from console.recorder import read_scalars
-from console.runtime import Runtime
+from console.web.api import JOINT_KEYS, SAMPLE_KEYS, create_app, sample_json
+from console.recording.recorder import read_scalars
+from console.live.runtime import Runtime
 
 pytestmark = pytest.mark.slow
 
@@ -51,7 +51,7 @@ def _cadence(h: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory):
-    from console.view import ConsoleView
+    from console.web.view import ConsoleView
 
     out: dict = {}
     with Runtime(recordings=tmp_path_factory.mktemp("recordings"), leg="two-link") as rt:

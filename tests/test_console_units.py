@@ -216,7 +216,7 @@ def test_rig_like_preset_is_documented_and_valid():
 def test_request_models_come_from_the_parameter_metadata():
     from pydantic import ValidationError
 
-    from console.api import GainsUpdate, SimUpdate
+    from console.web.api import GainsUpdate, SimUpdate
 
     assert GainsUpdate(k_s=5).k_s == 5.0
     with pytest.raises(ValidationError) as e:
@@ -232,7 +232,7 @@ def test_request_models_come_from_the_parameter_metadata():
 def test_slider_ranges_stay_inside_the_allowed_interval():
     from backend.gains import Gains
     from backend.params import check_value, spec
-    from console.view import _slider_range
+    from console.web.view import _slider_range
 
     for name, md in spec(Gains):
         lo, hi, step = _slider_range(md)
@@ -249,7 +249,7 @@ def _free_port() -> int:
 
 @pytest.mark.skipif(shutil.which("rerun") is None, reason="rerun CLI not installed")
 def test_replay_web_serves_on_loopback_and_stops_its_children(tmp_path):
-    from console.recorder import TrialRecorder
+    from console.recording.recorder import TrialRecorder
 
     rec = TrialRecorder(tmp_path / "t.rrd", trial_id="t", meta={})
     b = np.zeros(100, SAMPLE_DTYPE)
@@ -290,7 +290,7 @@ def test_replay_web_serves_on_loopback_and_stops_its_children(tmp_path):
 def test_rig_like_plant_shows_mip_ahead_of_sac():
     """Offline, with the live console's settings: the difference is large enough to see on screen."""
     from backend.control import AccelParams
-    from console.engine_proc import ACCEL_CUTOFF_HZ
+    from console.live.engine_proc import ACCEL_CUTOFF_HZ
     from sim.rig_like import RIG_LIKE_LEG, RIG_LIKE_SENSORS
     from sim.scenarios import build_engine, metrics, run_trial
 

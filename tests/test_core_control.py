@@ -22,7 +22,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def table1():
-    from console.reproduce_cmd import reproduce
+    from console.commands.reproduce import reproduce
 
     return reproduce("measured", jobs=2)
 

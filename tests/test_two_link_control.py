@@ -106,7 +106,7 @@ def test_pretrained_dmps_reproduce_the_gait_pattern():
 
 
 def test_simulate_two_link_writes_per_joint_csv_and_sidecar(tmp_path):
-    from console.two_link_cmd import simulate_two_link
+    from console.commands.two_link import simulate_two_link
 
     path = tmp_path / "walk.csv"
     args = argparse.Namespace(leg="two-link", pilot="gait", speed=0.8, csv=str(path), duration=1.0, controller="mip", model_error=0.2, accel="measured", rate=1000.0)
@@ -127,7 +127,7 @@ def test_simulate_two_link_writes_per_joint_csv_and_sidecar(tmp_path):
 
 @pytest.fixture(scope="module")
 def study():
-    from console.two_link_cmd import hualex_study
+    from console.commands.two_link import hualex_study
 
     return hualex_study(cycles=8, jobs=2)
 
@@ -146,7 +146,7 @@ def test_mip_beats_sac_for_hip_and_knee_at_every_speed(study):
 
 
 def test_study_reports_the_trend_against_speed(study):
-    from console.two_link_cmd import hualex_report
+    from console.commands.two_link import hualex_report
 
     # faster walking, faster cycles: SAC's whole-run hip error grows with speed (Table 2's trend)
     assert study["trend"]["sac"]["hip"]["rmse_per_m_per_s"] > 0

@@ -8,7 +8,7 @@ import socket
 import numpy as np
 import pytest
 
-from console.two_link_view import URDF_PATH, link_poses, read_leg_geometry
+from console.web.two_link_view import URDF_PATH, link_poses, read_leg_geometry
 from sim.two_link import TwoLinkParams
 
 
@@ -37,7 +37,7 @@ def _free_port() -> int:
 
 def test_legs_and_gui_build_on_a_viser_server():
     viser = pytest.importorskip("viser")
-    from console.two_link_view import add_two_link_gui, add_two_link_legs
+    from console.web.two_link_view import add_two_link_gui, add_two_link_legs
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:

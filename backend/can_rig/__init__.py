@@ -16,8 +16,8 @@ from ._codec import (
     load_dbc,
 )
 from ._log import CanLog
-from ._reader import BusReader
 from ._plant import FAULT_PREFIXES, HOST_STATE, CanConfig, CanFault, CanPlant
+from ._reader import BusReader
 
 __all__ = [
     "CanPlant",

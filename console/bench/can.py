@@ -7,7 +7,7 @@ process behind python-can-remote on 127.0.0.1.  The round trip is what
 CanPlant measures itself: from ``bus.send`` of a TorqueCommand to the decode of
 the JointState closing the rig cycle that answers it (PilotState.CmdEcho).
 
-``python -m console.bench_can --live 30`` is the live check: the engine
+``python -m console.bench.can --live 30`` is the live check: the engine
 process's loop (SCHED_FIFO, 50 us switch interval, absolute 1 kHz deadlines,
 learning in a worker thread) against ``mipexo rig-emulator`` in its own
 process over python-can-remote, with the default watchdog; it counts the
@@ -148,7 +148,7 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
     (SCHED_FIFO ``rt_priority`` where permitted, ``sys.setswitchinterval``,
     RealtimeClock at 1 kHz, per-cycle learning in a worker thread); both are
     put back afterwards.  Run it from a process of its own
-    (``python -m console.bench_can --live``), not from a test.  The plant has
+    (``python -m console.bench.can --live``), not from a test.  The plant has
     the default CanConfig (watchdog 5 periods) unless ``plant_options`` says
     otherwise; every CanFault the plant raises is counted (the engine latches
     the first, then the plant raises once per episode).  ``learn_fifo=False``
@@ -278,7 +278,7 @@ def run_can(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:  # pragma: no cover - a measurement, run by hand
     import json
 
-    p = argparse.ArgumentParser(prog="python -m console.bench_can", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m console.bench.can", description=__doc__.split("\n\n")[0])
     p.add_argument("--live", type=float, default=0.0, metavar="SECONDS", help="the live loopback check for this many seconds (default: the round-trip bench)")
     p.add_argument("--baseline", action="store_true", help="--live with both sides untuned (emulator SCHED_OTHER, 5 ms switch interval, no gc.freeze)")
     p.add_argument("--emulator-arg", action="append", default=[], metavar="ARG", help="extra rig-emulator argument (repeatable)")

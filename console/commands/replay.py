@@ -54,7 +54,7 @@ def _stop_group(proc: subprocess.Popen) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .recorder import salvage_rrd
+    from console.recording.recorder import salvage_rrd
 
     path = Path(args.file)
     if not path.is_file():

@@ -128,7 +128,7 @@ def report(doc: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     if args.hualex:
-        from console.two_link_cmd import reproduce_hualex
+        from console.commands.two_link import reproduce_hualex
 
         return reproduce_hualex(args)
     if args.model_error is not None or args.cycles is not None:

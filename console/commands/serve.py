@@ -44,9 +44,9 @@ def run(args: argparse.Namespace) -> int:
 
     from backend.params import ParameterError
 
-    from .api import create_app
-    from .runtime import Runtime
-    from .view import ConsoleView
+    from console.web.api import create_app
+    from console.live.runtime import Runtime
+    from console.web.view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this
     for flag, key in (("can_interface", "interface"), ("can_channel", "channel"), ("can_bitrate", "bitrate")):

@@ -21,7 +21,7 @@ What it measures (all clocks CLOCK_MONOTONIC on one host):
   by the client;
 * recording coverage: ticks in the .rrd / engine ticks, and ticks lost.
 
-Used by the lead's ``console.bench_cmd`` through :func:`run_live`.
+Used by the lead's ``console.commands.bench`` through :func:`run_live`.
 """
 
 from __future__ import annotations
@@ -177,9 +177,9 @@ def run_live(args) -> dict:
     """
     from playwright.sync_api import sync_playwright
 
-    from .api import ApiServerThread, create_app
-    from .runtime import Runtime
-    from .view import ConsoleView
+    from console.web.api import ApiServerThread, create_app
+    from console.live.runtime import Runtime
+    from console.web.view import ConsoleView
 
     duration = float(getattr(args, "duration", None) or 60.0)
     rate = float(getattr(args, "rate", None) or 1000.0)
@@ -333,7 +333,7 @@ def format_live(r: dict) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # python -m console.bench_live [duration] [none|nice] [1dof|two-link]
+if __name__ == "__main__":  # python -m console.bench.live [duration] [none|nice] [1dof|two-link]
     import sys
     from types import SimpleNamespace
 

@@ -1,6 +1,6 @@
 """Drawing the two-link HUALEX leg in the viser view, from its URDF.
 
-What the console's :class:`~console.view.ConsoleView` calls for a two-link trial:
+What the console's :class:`~console.web.view.ConsoleView` calls for a two-link trial:
 
 - :func:`add_two_link_legs` adds three legs (pilot ghost, exoskeleton,
   predicted) to a viser scene; their links are boxes sized from
@@ -43,7 +43,7 @@ __all__ = [
     "LEG_STYLES",
 ]
 
-URDF_PATH = Path(__file__).resolve().parent.parent / "assets" / "urdf" / "leg_two_link.urdf"
+URDF_PATH = Path(__file__).resolve().parents[2] / "assets" / "urdf" / "leg_two_link.urdf"
 
 LEG_STYLES = {
     # name: (rgb, opacity, width scale, y offset)

@@ -109,7 +109,7 @@ class TrialRecorder:
         self.plotted = PLOTTED_TWO_LINK if leg == "two-link" else PLOTTED
         self.geom = None
         if leg == "two-link":
-            from .two_link_view import read_leg_geometry
+            from console.web.two_link_view import read_leg_geometry
 
             self.geom = read_leg_geometry()
         self.path = Path(path)

@@ -26,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
     p.add_argument("--accel", choices=ACCEL_MODES, default="measured", help="acceleration source of eq. 7 (default measured)")
     p.add_argument("--speed", type=float, default=1.0, metavar="V", help="two-link: walking speed in m/s")
-    from console.two_link_cmd import add_two_link_arguments
+    from console.commands.two_link import add_two_link_arguments
 
     add_two_link_arguments(p)
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
@@ -44,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.leg == "two-link":
-        from console.two_link_cmd import simulate_two_link
+        from console.commands.two_link import simulate_two_link
 
         return simulate_two_link(args)
     from sim.scenarios import build_engine, metrics, parse_overrides, run_trial
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     }
     Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2))
     if args.rrd:
-        from console.offline_rrd import write_rrd
+        from console.recording.offline_rrd import write_rrd
 
         write_rrd(args.rrd, cols, sidecar)
     print(

@@ -1,6 +1,6 @@
 """The engine process: one Engine on a real-time clock, fed by commands, publishing to the ring.
 
-Started by :class:`console.runtime.Runtime` with ``multiprocessing`` (spawn).
+Started by :class:`console.live.runtime.Runtime` with ``multiprocessing`` (spawn).
 It runs the 1-DOF leg (``sim.scenarios.build_engine``) or the two-link HUALEX
 leg (``sim.two_link.build_two_link_engine``), chosen per trial (``TrialSpec.leg``).
 Threads:
@@ -28,187 +28,25 @@ state can still be read from shared memory, then stops the plant and exits.
 from __future__ import annotations
 
 import collections
-import gc
 import os
 import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from backend.engine import Engine
 from backend.gains import GainStore
 from backend.heartbeat import Heartbeat
 from backend.params import ParameterError
-from backend.plant import create_plant
 from backend.realtime import RealtimeClock, try_realtime
 from backend.safety import Safety
-from backend.telemetry import MODE_CODES, ONE_DOF_TAIL, CommandServer, SampleRing, StatusBlock
-from backend.types import Command, PlantState, Prediction
+from backend.telemetry import MODE_CODES, CommandServer, SampleRing, StatusBlock
+
+from ._build import build_trial
+from .spec import ACCEL_CUTOFF_HZ, LEGS, EngineConfig, TrialSpec
 
 __all__ = ["EngineConfig", "TrialSpec", "main", "ACCEL_CUTOFF_HZ", "LEGS"]
-
-ACCEL_CUTOFF_HZ = 50.0
-"""Low-pass on the measured acceleration of eq. 7 in live trials (a rig filters it; see sim/rig_like.py)."""
-
-LEGS = ("1dof", "two-link")
-"""Legs the engine can run: the 1-DOF knee (sim.scenarios) and the HUALEX two-link leg (sim.two_link)."""
-
-
-def _settle_heap() -> None:
-    """Collect now and freeze what survives, so no full collection of the trial's
-    long-lived objects lands on a deadline (a full GC pause measured 11-15 ms here)."""
-    gc.collect()
-    gc.freeze()
-
-
-@dataclass(frozen=True)
-class EngineConfig:
-    """Everything the engine process needs at start (picklable)."""
-
-    ring_name: str
-    status_name: str
-    rate: float = 1000.0
-    heartbeat_timeout: float = 0.5
-    orphan_grace: float = 3.0
-    rt_priority: int = 50
-    spin: float = 0.0
-    status_every: int = 50
-
-
-@dataclass(frozen=True)
-class TrialSpec:
-    """One trial as the console asks for it (picklable)."""
-
-    controller: str = "mip"
-    predictor: str = "ilc"
-    pilot: str = "sine"
-    plant: str = "sim"
-    plant_kwargs: dict = field(default_factory=dict)
-    preset: str = "rig_like"
-    sim: dict = field(default_factory=dict)
-    gains: dict = field(default_factory=dict)
-    gain_seq: int = 0
-    leg: str = "1dof"
-    """"1dof" or "two-link" (the HUALEX leg walking with the gait pilot, sim.two_link)."""
-
-
-class _Sink:
-    """Engine sink: one ring record per tick (ground truth of a simulated plant where it has one)."""
-
-    __slots__ = ("ring", "host", "truth_of", "mono")
-
-    def __init__(self, ring: SampleRing, host: "EngineHost", plant) -> None:
-        self.ring = ring
-        self.host = host
-        self.truth_of = plant if hasattr(plant, "truth") else None
-        self.mono = time.monotonic
-
-    def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
-        h = self.host
-        tr = self.truth_of.truth if self.truth_of is not None else state
-        self.ring.publish(
-            (
-                h.engine.ticks,
-                self.mono(),
-                state.t,
-                tr.theta_h,
-                tr.dtheta_h,
-                tr.theta,
-                tr.dtheta,
-                pred.theta_hat,
-                pred.dtheta_hat,
-                tr.tau_h,
-                cmd.tau_hat_h,
-                cmd.tau_c,
-                cmd.tau,
-                pred.phi,
-                pred.authority,
-                state.gait_event,
-                fault,
-                h.gain_seq,
-                h.mode_code,
-                h.trial,
-                h.clock.last_err,
-            )
-            + ONE_DOF_TAIL
-        )
-
-
-class _TwoLinkSink:
-    """Engine sink of the two-link leg: the hip in the scalar columns, both joints in the per-joint ones.
-
-    Per tick: a few ``tolist()`` calls and one tuple (~12 µs with the ring store); the pilot's gait
-    phase is one bisect + a few multiplications.
-    """
-
-    __slots__ = ("ring", "host", "truth_of", "pilot", "mono")
-
-    def __init__(self, ring: SampleRing, host: "EngineHost", plant) -> None:
-        self.ring = ring
-        self.host = host
-        self.truth_of = plant if hasattr(plant, "truth") else None
-        self.pilot = getattr(plant, "pilot", None) if hasattr(getattr(plant, "pilot", None), "phase") else None
-        self.mono = time.monotonic
-
-    def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
-        h = self.host
-        tr = self.truth_of.truth if self.truth_of is not None else state
-        th_h, th, th_hat, tau_h = _pair(tr.theta_h), _pair(tr.theta), _pair(pred.theta_hat), _pair(tr.tau_h)
-        tau_hat, tau_c, tau, auth = _pair(cmd.tau_hat_h), _pair(cmd.tau_c), _pair(cmd.tau), _pair(pred.authority)
-        pil = self.pilot
-        if pil is not None:
-            gait_phase = pil.phase(state.t) % _TWO_PI
-            speed = pil.speed
-        else:
-            gait_phase = speed = _NAN
-        stance = 1.0 if (tr.stance if hasattr(tr, "stance") else state.stance) else 0.0
-        dth_h, dth, dth_hat = _pair(tr.dtheta_h), _pair(tr.dtheta), _pair(pred.dtheta_hat)
-        self.ring.publish(
-            (
-                h.engine.ticks,
-                self.mono(),
-                state.t,
-                th_h[0],
-                dth_h[0],
-                th[0],
-                dth[0],
-                th_hat[0],
-                dth_hat[0],
-                tau_h[0],
-                tau_hat[0],
-                tau_c[0],
-                tau[0],
-                pred.phi,
-                auth[0],
-                state.gait_event,
-                fault,
-                h.gain_seq,
-                h.mode_code,
-                h.trial,
-                h.clock.last_err,
-                th_h[0], th[0], th_hat[0], tau_h[0], tau_hat[0], tau_c[0], tau[0], auth[0],
-                th_h[1], th[1], th_hat[1], tau_h[1], tau_hat[1], tau_c[1], tau[1], auth[1],
-                gait_phase,
-                stance,
-                speed,
-                2,
-                0,
-            )
-        )
-
-
-_NAN = float("nan")
-_TWO_PI = 2.0 * 3.141592653589793
-
-
-def _pair(v) -> tuple[float, float]:
-    """(hip, knee) floats of a per-joint value (an array of shape (2,), or a scalar for both)."""
-    if isinstance(v, (int, float)):
-        return (float(v), float(v))
-    a = v.tolist()
-    return (a[0], a[1])
 
 
 class EngineHost:
@@ -343,7 +181,7 @@ class EngineHost:
             raise RuntimeError(f"fault {self.safety.fault!r} is latched: reset first")
         if spec.gains:
             self.store.current.replace(**spec.gains)
-        engine = self._build(spec)
+        engine = build_trial(self, spec)
         trial = int(msg.get("trial", self.trial + 1))
         engine.start()  # may raise PlantFault (a rig that does not answer)
 
@@ -360,115 +198,6 @@ class EngineHost:
 
         t0 = self._in_loop(swap)
         return {"trial": trial, "mono": t0, "dt": self.dt}
-
-    def _build(self, spec: TrialSpec) -> Engine:
-        if spec.leg == "two-link":
-            return self._build_two_link(spec)
-        if spec.leg != "1dof":
-            raise ParameterError("leg", spec.leg, "one of " + ", ".join(map(repr, LEGS)))
-        from backend.control import AccelParams
-        from sim.pilots import MultiPilot
-        from sim.rig_like import LivePilot, SimLive, preset
-        from sim.scenarios import build_engine
-
-        sim = SimLive.from_dict({k: v for k, v in spec.sim.items() if k in SimLive.__dataclass_fields__}) if spec.sim else SimLive()
-        leg, sensors = preset(spec.preset)
-        leg = leg.replace(k_c=sim.k_c, k_b=sim.k_b)
-        if spec.plant == "sim":
-            if spec.pilot == "sine":
-                pilot = LivePilot(sim.amplitude, sim.omega)
-            elif spec.pilot == "multi":
-                pilot = MultiPilot()
-            else:
-                raise ParameterError("pilot", spec.pilot, "one of 'sine', 'multi'")
-            plant = create_plant("sim", pilot=pilot, leg=leg, sensors=sensors, dt=self.dt, **spec.plant_kwargs)
-        else:
-            plant = create_plant(spec.plant, **{"dt": self.dt, **spec.plant_kwargs})
-        engine = build_engine(
-            controller=spec.controller,
-            predictor=spec.predictor,
-            accel=AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ),
-            leg=leg,
-            model_error=sim.model_error,
-            gains=self.store,
-            dt=self.dt,
-            plant=plant,
-            learn_async=self.learn_pool.submit,
-        )
-        engine.safety = self.safety  # one latch across trials
-        engine.sink = _Sink(self.ring, self, plant)
-        self._warm_up(spec, leg, sensors)
-        return engine
-
-    def _build_two_link(self, spec: TrialSpec) -> Engine:
-        """The HUALEX leg walking with the gait pilot (docs/HUALEX.md's simulation: uniform rods, ideal sensors)."""
-        from sim.gait import GaitParams, GaitPilot
-        from sim.two_link import build_two_link_engine, two_link_dmp_params, two_link_predictor_params
-
-        if spec.plant != "sim":
-            raise ParameterError("plant", spec.plant, "'sim' for the two-link leg (no two-link rig plant yet)")
-        if spec.pilot != "gait":
-            raise ParameterError("pilot", spec.pilot, "'gait' for the two-link leg")
-        sim = dict(spec.sim)
-        speed = float(sim.get("speed", 1.0))
-        model_error = float(sim.get("model_error", 0.2))
-
-        def make(pilot, learn_async=None):
-            eng = build_two_link_engine(
-                controller=spec.controller,
-                pilot=pilot,
-                model_error=model_error,
-                gains=self.store if learn_async is not None else None,
-                predictor=two_link_predictor_params(mode=spec.predictor),
-                dmp=two_link_dmp_params(features="paper" if spec.predictor == "paper" else "zu"),
-                dt=self.dt,
-            )
-            leg = eng.plant.leg.replace(k_c=float(sim.get("k_c", eng.plant.leg.k_c)), k_b=float(sim.get("k_b", eng.plant.leg.k_b)))
-            eng.plant.leg = leg
-            if learn_async is not None:
-                for j in eng.predictor.joints:  # per-joint learning off the control thread
-                    j.learn_async = learn_async
-            return eng
-
-        engine = make(GaitPilot(GaitParams(speed=speed)), self.learn_pool.submit)
-        engine.safety = self.safety  # one latch across trials
-        engine.sink = _TwoLinkSink(self.ring, self, engine.plant)
-        try:  # warm-up: past the first learned gait cycle, offline (see _warm_up)
-            warm = make(GaitPilot(GaitParams(speed=speed)))
-            warm.start()
-            warm.run_lockstep(int(1.2 * warm.plant.pilot.period() / self.dt) + 50)
-            warm.stop()
-        except Exception:
-            pass
-        _settle_heap()
-        return engine
-
-    def _warm_up(self, spec: TrialSpec, leg, sensors) -> None:
-        """Run the same controller and predictor offline (lockstep, simulated leg) past the first gait cycle.
-
-        The first per-cycle learning of a fresh process is ~10x slower than the
-        next ones (first calls into numpy's FFT and linear algebra); doing it
-        here, in the command thread before the trial's first tick, keeps it off
-        the live trial's deadlines.  Never raises.
-        """
-        from backend.control import AccelParams
-        from sim.scenarios import build_engine
-
-        try:
-            warm = build_engine(
-                controller=spec.controller,
-                predictor=spec.predictor,
-                accel=AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ),
-                leg=leg,
-                sensors=sensors,
-                dt=self.dt,
-            )
-            warm.start()
-            warm.run_lockstep(int(2.2 / self.dt))
-            warm.stop()
-        except Exception:
-            pass
-        _settle_heap()
 
     def cmd_stop_trial(self, msg: dict) -> dict:
         def stop() -> dict:

@@ -1,7 +1,7 @@
 """The viser view: 3D legs, uPlot plots, status, gain sliders and trial controls.
 
 Threading: viser runs its own server thread; GUI callbacks run in viser's
-threads and call the :class:`~console.runtime.Runtime` (never the engine
+threads and call the :class:`~console.live.runtime.Runtime` (never the engine
 directly).  A view thread at ``fps`` reads the newest samples from the
 runtime's history and updates the scene inside ``server.atomic()``; the plots
 (uPlot arrays of the last ``window`` seconds, decimated) and the status text
@@ -12,7 +12,7 @@ is an event, and the view sets every slider to the store's value, so all
 browser clients and the API agree.
 
 Two legs: with the simulated plant the view also builds the two-link HUALEX
-leg (:mod:`console.two_link_view`: pilot, exoskeleton and predicted legs from
+leg (:mod:`console.web.two_link_view`: pilot, exoskeleton and predicted legs from
 the URDF, per-joint plots, gait phase / stance readout, walking-speed slider)
 and shows whichever leg the running (or last) trial drives
 (:attr:`Runtime.active_leg`), hiding the other one.
@@ -20,9 +20,7 @@ and shows whichever leg the running (or last) trial drives
 
 from __future__ import annotations
 
-import math
 import threading
-import time
 
 import numpy as np
 import viser
@@ -30,63 +28,21 @@ import viser.uplot as uplot
 
 from backend.gains import Gains
 from backend.params import ParameterError, spec
-
-from .runtime import CONTROLLERS, LEGS, PILOTS, Conflict, Event, Runtime
+from console.live.runtime import CONTROLLERS, LEGS, PILOTS, Conflict, Event, Runtime
 
 __all__ = ["ConsoleView"]
 
-COLORS = {
-    "pilot": (150, 150, 150),
-    "exo": (31, 119, 180),
-    "pred": (255, 127, 14),
-    "tau": (214, 39, 40),
-}
-
-ARROW_M_PER_NM = 0.3
-"""Drawn length of the interaction-torque arrow per N·m."""
-
-LABELS = {
-    "k_s": "k_s (N·m/rad)",
-    "k_d": "k_d (N·m·s/rad)",
-    "alpha": "α",
-    "lam": "λ",
-    "learn_gain": "learn gain L",
-    "k_c": "k_c (N·m/rad)",
-    "k_b": "k_b (N·m·s/rad)",
-    "model_error": "model error",
-    "amplitude": "pilot amplitude (rad)",
-    "omega": "pilot ω (rad/s)",
-    "speed": "walking speed (m/s)",
-}
-
-TWO_LINK_ONLY = ("speed",)
-"""Simulation knobs with their own control in the two-link folder (not in *Simulation*)."""
-
-CAMERAS = {
-    # leg: (position, look_at)
-    "1dof": ((0.15, -1.3, -0.15), (0.0, 0.0, -0.3)),
-    "two-link": ((0.2, -2.3, -0.35), (0.0, 0.0, -0.5)),
-}
+from ._view_frame import ViewFrames
+from ._view_style import (
+    CAMERAS,
+    COLORS,
+    LABELS,
+    TWO_LINK_ONLY,
+    _slider_range,
+)
 
 
-def _slider_range(md: dict) -> tuple[float, float, float]:
-    lo, hi = float(md["lo"]), float(md["hi"])
-    span = hi - lo
-    step = 10 ** round(math.log10(span / 1000.0)) if span > 0 else 1.0
-    if md.get("lo_open"):
-        lo += step
-    if md.get("hi_open"):
-        hi -= step
-    return lo, hi, step
-
-
-def _quat_y(theta: float) -> tuple[float, float, float, float]:
-    """wxyz of a rotation by ``theta`` about +y (theta = 0: hanging along -z)."""
-    h = 0.5 * (theta if math.isfinite(theta) else 0.0)
-    return (math.cos(h), 0.0, math.sin(h), 0.0)
-
-
-class ConsoleView:
+class ConsoleView(ViewFrames):
     """The operator's browser view, served by viser on ``host:port``.
 
     Args:
@@ -114,9 +70,9 @@ class ConsoleView:
         self.plot_rate = 25.0
         """Points per second in the plots."""
         self.two_legs = None
-        """The two-link legs (:class:`console.two_link_view.TwoLinkLegsHandle`; simulated plant only)."""
+        """The two-link legs (:class:`console.web.two_link_view.TwoLinkLegsHandle`; simulated plant only)."""
         self.two_gui = None
-        """The two-link folder and plots (:class:`console.two_link_view.TwoLinkGuiHandle`)."""
+        """The two-link folder and plots (:class:`console.web.two_link_view.TwoLinkGuiHandle`)."""
         self.shown_leg: str | None = None
         """The leg the view shows now ("1dof" or "two-link")."""
 
@@ -263,7 +219,7 @@ class ConsoleView:
         self.mark_btn.on_click(lambda e: self._guard(lambda: rt.mark(self.note.value, source=self._who(e))))
 
     def _build_two_link_gui(self) -> None:
-        """The two-link folder (walking-speed slider, gait readout) and per-joint plots, from console.two_link_view."""
+        """The two-link folder (walking-speed slider, gait readout) and per-joint plots, from console.web.two_link_view."""
         from .two_link_view import add_two_link_gui
 
         rt = self.rt
@@ -381,95 +337,3 @@ class ConsoleView:
         elif ev.kind == "record":
             self.record.value = self.rt.record
         self._events_dirty = True
-
-    # -- update loop -----------------------------------------------------------
-    def _loop(self) -> None:
-        period = 1.0 / self.fps
-        next_t = time.monotonic()
-        k = 0
-        while not self._stop.is_set():
-            try:
-                self._frame(k)
-            except Exception as exc:  # a view glitch must not end the view
-                self._say(f"view error: {exc}")
-            k += 1
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay < 0:
-                next_t = time.monotonic()
-                delay = 0
-            self._stop.wait(delay)
-
-    def _frame(self, k: int) -> None:
-        rt = self.rt
-        self._show_leg(rt.active_leg)
-        last = rt.history.last(1)
-        two = self.shown_leg == "two-link"
-        if len(last) and two:
-            r = last[0]
-            if int(r["n_joints"]) == 2:
-                self.two_legs.update(
-                    (float(r["theta_h_hip"]), float(r["theta_h_knee"])),
-                    (float(r["theta_hip"]), float(r["theta_knee"])),
-                    (float(r["theta_hat_hip"]), float(r["theta_hat_knee"])),
-                )
-                self.frames += 1
-        elif len(last):
-            r = last[0]
-            th = float(r["theta"])
-            tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
-            arm = self._arm
-            length = ARROW_M_PER_NM * tau
-            if abs(length) < 1e-3:
-                length = math.copysign(1e-3, length if length else 1.0)
-            pts = np.array([[[0.0, 0.0, -arm], [-length, 0.0, -arm]]], dtype=np.float32)
-            with self.server.atomic():
-                self.legs["pilot"].wxyz = _quat_y(float(r["theta_h"]))
-                self.legs["exo"].wxyz = _quat_y(th)
-                self.legs["pred"].wxyz = _quat_y(float(r["theta_hat"]))
-                self.arrow.points = pts
-            self.frames += 1
-        if k % self._plot_every == 0:
-            self._plots()
-        if k % self._status_every == 0:
-            self._status()
-        if self._events_dirty:
-            self._events_dirty = False
-            lines = [f"- {time.strftime('%H:%M:%S', time.localtime(e.time))} **{e.kind}** {e.source}: {e.text}" for e in list(rt.events)[-10:]]
-            self.events_md.content = "\n".join(reversed(lines)) or "(none)"
-
-    def _plots(self) -> None:
-        rt = self.rt
-        n = int(self.window * rt.rate)
-        h = rt.history.last(n)
-        if len(h) < 2:
-            return
-        step = max(1, int(rt.rate / self.plot_rate))
-        h = h[::step]
-        if self.shown_leg == "two-link":
-            h = h[h["n_joints"] == 2]
-            if len(h) >= 2:
-                r = h[-1]
-                phase = float(r["gait_phase"]) if math.isfinite(float(r["gait_phase"])) else float(r["phi"])
-                self.two_gui.update(h, phi=phase, stance=bool(r["stance"] > 0.5))
-            return
-        t = h["t"]
-        nan = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
-        self.angle_plot.data = (t, nan(h["theta_h"]), nan(h["theta"]), nan(h["theta_hat"]))
-        self.torque_plot.data = (t, nan(h["tau_h"]), nan(h["tau_hat_h"]), nan(h["tau_c"]))
-
-    def _status(self) -> None:
-        st = self.rt.status()
-        loop = st["loop"]
-        fault = st["fault"]
-        trial = st["trial"]
-        rec = st["recording"]
-        lines = [
-            f"**loop** {loop['rate_hz']:.1f} Hz of {loop['rate_set_hz']:.0f} · p99 error {loop['p99_us']:.0f} µs · overruns {loop['overruns']} · {loop['realtime'] or '?'}",
-            f"**fault** {'🔴 ' + fault.upper() + ' (latched)' if fault else '🟢 none'} · **controller** {st['controller'].upper()} · **leg** {st.get('leg', '1dof')}",
-            f"**trial** {trial['id'] + ' · ' + format(st['trial_time'], '.1f') + ' s' if trial else '—'}",
-            f"**recording** {rec['id'] + '.rrd · ' + str(rec['ticks_kept']) + ' ticks, ' + str(rec['ticks_lost']) + ' lost' if rec else ('armed' if st['record'] else 'off')}",
-        ]
-        if not st["engine_alive"]:
-            lines.insert(0, "**ENGINE PROCESS NOT RUNNING**")
-        self.status_md.content = "  \n".join(lines)

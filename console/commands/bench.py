@@ -78,7 +78,7 @@ def offline(repeat: int = 5) -> dict:
         run_trial(eng, 10.0)
         speeds.append(10.0 / (time.perf_counter() - t0))
     res["offline_realtime_factor"] = {"median": statistics.median(speeds), "min": min(speeds), "runs": speeds}
-    from console.reproduce_cmd import reproduce
+    from console.commands.reproduce import reproduce
 
     t0 = time.perf_counter()
     reproduce()
@@ -90,12 +90,12 @@ def offline(repeat: int = 5) -> dict:
 def run(args: argparse.Namespace) -> int:
     doc: dict = {}
     if args.live:
-        from console.bench_live import format_live, run_live
+        from console.bench.live import format_live, run_live
 
         doc["live"] = run_live(args)
         print(format_live(doc["live"]))
     if args.can:
-        from console.bench_can import run_can
+        from console.bench.can import run_can
 
         doc["can"] = run_can(args)
     if not (args.live or args.can):

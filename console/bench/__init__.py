@@ -1,0 +1,1 @@
+"""Benchmarks behind ``mipexo bench``: tick cost, the live console, the CAN round trip."""

@@ -1,0 +1,1 @@
+"""The ``mipexo`` subcommands, one module each: ``add_arguments(parser)`` and ``run(args) -> int``."""

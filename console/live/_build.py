@@ -1,0 +1,136 @@
+"""Build one trial's engine in the engine process (command thread): plant, predictor, controller, sink, warm-up."""
+
+from __future__ import annotations
+
+import gc
+
+from backend.engine import Engine
+from backend.params import ParameterError
+from backend.plant import create_plant
+
+from ._sinks import _Sink, _TwoLinkSink
+from .spec import ACCEL_CUTOFF_HZ, LEGS, TrialSpec
+
+__all__ = ["build_trial", "settle_heap"]
+
+
+def settle_heap() -> None:
+    """Collect now and freeze what survives, so no full collection of the trial's
+    long-lived objects lands on a deadline (a full GC pause measured 11-15 ms here)."""
+    gc.collect()
+    gc.freeze()
+
+
+def build_trial(host, spec: TrialSpec) -> Engine:
+    """The engine of one trial for ``host`` (an :class:`~console.live.engine_proc.EngineHost`), warmed up."""
+    if spec.leg == "two-link":
+        return _build_two_link(host, spec)
+    if spec.leg != "1dof":
+        raise ParameterError("leg", spec.leg, "one of " + ", ".join(map(repr, LEGS)))
+    from backend.control import AccelParams
+    from sim.pilots import MultiPilot
+    from sim.rig_like import LivePilot, SimLive, preset
+    from sim.scenarios import build_engine
+
+    sim = SimLive.from_dict({k: v for k, v in spec.sim.items() if k in SimLive.__dataclass_fields__}) if spec.sim else SimLive()
+    leg, sensors = preset(spec.preset)
+    leg = leg.replace(k_c=sim.k_c, k_b=sim.k_b)
+    if spec.plant == "sim":
+        if spec.pilot == "sine":
+            pilot = LivePilot(sim.amplitude, sim.omega)
+        elif spec.pilot == "multi":
+            pilot = MultiPilot()
+        else:
+            raise ParameterError("pilot", spec.pilot, "one of 'sine', 'multi'")
+        plant = create_plant("sim", pilot=pilot, leg=leg, sensors=sensors, dt=host.dt, **spec.plant_kwargs)
+    else:
+        plant = create_plant(spec.plant, **{"dt": host.dt, **spec.plant_kwargs})
+    engine = build_engine(
+        controller=spec.controller,
+        predictor=spec.predictor,
+        accel=AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ),
+        leg=leg,
+        model_error=sim.model_error,
+        gains=host.store,
+        dt=host.dt,
+        plant=plant,
+        learn_async=host.learn_pool.submit,
+    )
+    engine.safety = host.safety  # one latch across trials
+    engine.sink = _Sink(host.ring, host, plant)
+    _warm_up(host, spec, leg, sensors)
+    return engine
+
+def _build_two_link(host, spec: TrialSpec) -> Engine:
+    """The HUALEX leg walking with the gait pilot (docs/HUALEX.md's simulation: uniform rods, ideal sensors)."""
+    from sim.gait import GaitParams, GaitPilot
+    from sim.two_link import (
+        build_two_link_engine,
+        two_link_dmp_params,
+        two_link_predictor_params,
+    )
+
+    if spec.plant != "sim":
+        raise ParameterError("plant", spec.plant, "'sim' for the two-link leg (no two-link rig plant yet)")
+    if spec.pilot != "gait":
+        raise ParameterError("pilot", spec.pilot, "'gait' for the two-link leg")
+    sim = dict(spec.sim)
+    speed = float(sim.get("speed", 1.0))
+    model_error = float(sim.get("model_error", 0.2))
+
+    def make(pilot, learn_async=None):
+        eng = build_two_link_engine(
+            controller=spec.controller,
+            pilot=pilot,
+            model_error=model_error,
+            gains=host.store if learn_async is not None else None,
+            predictor=two_link_predictor_params(mode=spec.predictor),
+            dmp=two_link_dmp_params(features="paper" if spec.predictor == "paper" else "zu"),
+            dt=host.dt,
+        )
+        leg = eng.plant.leg.replace(k_c=float(sim.get("k_c", eng.plant.leg.k_c)), k_b=float(sim.get("k_b", eng.plant.leg.k_b)))
+        eng.plant.leg = leg
+        if learn_async is not None:
+            for j in eng.predictor.joints:  # per-joint learning off the control thread
+                j.learn_async = learn_async
+        return eng
+
+    engine = make(GaitPilot(GaitParams(speed=speed)), host.learn_pool.submit)
+    engine.safety = host.safety  # one latch across trials
+    engine.sink = _TwoLinkSink(host.ring, host, engine.plant)
+    try:  # warm-up: past the first learned gait cycle, offline (see _warm_up)
+        warm = make(GaitPilot(GaitParams(speed=speed)))
+        warm.start()
+        warm.run_lockstep(int(1.2 * warm.plant.pilot.period() / host.dt) + 50)
+        warm.stop()
+    except Exception:
+        pass
+    settle_heap()
+    return engine
+
+def _warm_up(host, spec: TrialSpec, leg, sensors) -> None:
+    """Run the same controller and predictor offline (lockstep, simulated leg) past the first gait cycle.
+
+    The first per-cycle learning of a fresh process is ~10x slower than the
+    next ones (first calls into numpy's FFT and linear algebra); doing it
+    here, in the command thread before the trial's first tick, keeps it off
+    the live trial's deadlines.  Never raises.
+    """
+    from backend.control import AccelParams
+    from sim.scenarios import build_engine
+
+    try:
+        warm = build_engine(
+            controller=spec.controller,
+            predictor=spec.predictor,
+            accel=AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ),
+            leg=leg,
+            sensors=sensors,
+            dt=host.dt,
+        )
+        warm.start()
+        warm.run_lockstep(int(2.2 / host.dt))
+        warm.stop()
+    except Exception:
+        pass
+    settle_heap()

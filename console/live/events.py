@@ -1,0 +1,70 @@
+"""The event log: what an operator should see and the recording should keep.
+
+Every gain or simulation-parameter change, mark, trial and fault is an
+:class:`Event`; :class:`EventLog` keeps the newest 500 and hands each one to the
+open recorder and to every subscriber (WebSocket clients, the viser view).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Callable
+
+__all__ = ["Conflict", "Event", "EventLog"]
+
+
+class Conflict(RuntimeError):
+    """The request does not fit the current state (a trial is running, a fault is latched)."""
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something an operator should see and the recording should keep."""
+
+    time: float
+    """Wall clock (s since the epoch)."""
+    kind: str
+    """"gain", "sim", "mark", "fault", "trial", "controller", "record"."""
+    source: str
+    text: str
+    data: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+
+class EventLog:
+    """The newest events, their subscribers, and the recorder they are written to.
+
+    Subclasses (the :class:`~console.live.runtime.Runtime`) set ``_recorder``.
+    """
+
+    _recorder = None
+
+    def _init_events(self) -> None:
+        self.events: collections.deque[Event] = collections.deque(maxlen=500)
+        self._subscribers: list[Callable[[Event], None]] = []
+
+    def subscribe(self, fn: Callable[[Event], None]) -> None:
+        """``fn(event)`` for every event, called in the thread that caused it; must not block."""
+        self._subscribers.append(fn)
+
+    def unsubscribe(self, fn: Callable[[Event], None]) -> None:
+        try:
+            self._subscribers.remove(fn)
+        except ValueError:
+            pass
+
+    def _emit(self, ev: Event) -> None:
+        self.events.append(ev)
+        rec = self._recorder
+        if rec is not None and ev.kind not in ("gain", "sim"):  # gain changes are logged with their values
+            rec.log_text(f"[{ev.kind}] {ev.source}: {ev.text}", level="WARN" if ev.kind == "fault" else "INFO")
+        for fn in list(self._subscribers):
+            try:
+                fn(ev)
+            except Exception:
+                pass

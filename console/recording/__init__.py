@@ -1,0 +1,1 @@
+"""Recordings: the Rerun trial recorder, its blueprint, replay helpers and the offline writer."""

@@ -1,0 +1,1 @@
+"""The operator's web faces: the FastAPI app and its routers, the viser view."""

@@ -1,0 +1,108 @@
+"""The view's update loop: the scene, the plots and the status line, at their own rates (the view thread)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ._view_style import ARROW_M_PER_NM, _quat_y
+
+__all__ = ["ViewFrames"]
+
+
+class ViewFrames:
+    """The per-frame part of :class:`~console.web.view.ConsoleView` (reads the runtime's history, writes viser)."""
+
+    # -- update loop -----------------------------------------------------------
+    def _loop(self) -> None:
+        period = 1.0 / self.fps
+        next_t = time.monotonic()
+        k = 0
+        while not self._stop.is_set():
+            try:
+                self._frame(k)
+            except Exception as exc:  # a view glitch must not end the view
+                self._say(f"view error: {exc}")
+            k += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < 0:
+                next_t = time.monotonic()
+                delay = 0
+            self._stop.wait(delay)
+
+    def _frame(self, k: int) -> None:
+        rt = self.rt
+        self._show_leg(rt.active_leg)
+        last = rt.history.last(1)
+        two = self.shown_leg == "two-link"
+        if len(last) and two:
+            r = last[0]
+            if int(r["n_joints"]) == 2:
+                self.two_legs.update(
+                    (float(r["theta_h_hip"]), float(r["theta_h_knee"])),
+                    (float(r["theta_hip"]), float(r["theta_knee"])),
+                    (float(r["theta_hat_hip"]), float(r["theta_hat_knee"])),
+                )
+                self.frames += 1
+        elif len(last):
+            r = last[0]
+            th = float(r["theta"])
+            tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
+            arm = self._arm
+            length = ARROW_M_PER_NM * tau
+            if abs(length) < 1e-3:
+                length = math.copysign(1e-3, length if length else 1.0)
+            pts = np.array([[[0.0, 0.0, -arm], [-length, 0.0, -arm]]], dtype=np.float32)
+            with self.server.atomic():
+                self.legs["pilot"].wxyz = _quat_y(float(r["theta_h"]))
+                self.legs["exo"].wxyz = _quat_y(th)
+                self.legs["pred"].wxyz = _quat_y(float(r["theta_hat"]))
+                self.arrow.points = pts
+            self.frames += 1
+        if k % self._plot_every == 0:
+            self._plots()
+        if k % self._status_every == 0:
+            self._status()
+        if self._events_dirty:
+            self._events_dirty = False
+            lines = [f"- {time.strftime('%H:%M:%S', time.localtime(e.time))} **{e.kind}** {e.source}: {e.text}" for e in list(rt.events)[-10:]]
+            self.events_md.content = "\n".join(reversed(lines)) or "(none)"
+
+    def _plots(self) -> None:
+        rt = self.rt
+        n = int(self.window * rt.rate)
+        h = rt.history.last(n)
+        if len(h) < 2:
+            return
+        step = max(1, int(rt.rate / self.plot_rate))
+        h = h[::step]
+        if self.shown_leg == "two-link":
+            h = h[h["n_joints"] == 2]
+            if len(h) >= 2:
+                r = h[-1]
+                phase = float(r["gait_phase"]) if math.isfinite(float(r["gait_phase"])) else float(r["phi"])
+                self.two_gui.update(h, phi=phase, stance=bool(r["stance"] > 0.5))
+            return
+        t = h["t"]
+        nan = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
+        self.angle_plot.data = (t, nan(h["theta_h"]), nan(h["theta"]), nan(h["theta_hat"]))
+        self.torque_plot.data = (t, nan(h["tau_h"]), nan(h["tau_hat_h"]), nan(h["tau_c"]))
+
+    def _status(self) -> None:
+        st = self.rt.status()
+        loop = st["loop"]
+        fault = st["fault"]
+        trial = st["trial"]
+        rec = st["recording"]
+        lines = [
+            f"**loop** {loop['rate_hz']:.1f} Hz of {loop['rate_set_hz']:.0f} · p99 error {loop['p99_us']:.0f} µs · overruns {loop['overruns']} · {loop['realtime'] or '?'}",
+            f"**fault** {'🔴 ' + fault.upper() + ' (latched)' if fault else '🟢 none'} · **controller** {st['controller'].upper()} · **leg** {st.get('leg', '1dof')}",
+            f"**trial** {trial['id'] + ' · ' + format(st['trial_time'], '.1f') + ' s' if trial else '—'}",
+            f"**recording** {rec['id'] + '.rrd · ' + str(rec['ticks_kept']) + ' ticks, ' + str(rec['ticks_lost']) + ' lost' if rec else ('armed' if st['record'] else 'off')}",
+        ]
+        if not st["engine_alive"]:
+            lines.insert(0, "**ENGINE PROCESS NOT RUNNING**")
+        self.status_md.content = "  \n".join(lines)

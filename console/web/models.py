@@ -1,0 +1,114 @@
+"""Request models of the API, built from the same ``param(...)`` metadata as the backend's dataclasses."""
+
+from __future__ import annotations
+
+from typing import Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic_core import PydanticCustomError
+
+from backend.gains import Gains
+from backend.params import ParameterError, allowed_text, check_value, spec
+from console.live.runtime import SimKnobs
+
+__all__ = ["model_from_params", "GainsUpdate", "SimUpdate", "TrialStart", "ControllerSet", "RecordSet", "MarkIn", "EstopIn"]
+
+# -- models from the parameter metadata ---------------------------------------------
+def _schema_extra(md: dict) -> dict:
+    extra: dict[str, Any] = {}
+    if md.get("lo") is not None:
+        extra["exclusiveMinimum" if md.get("lo_open") else "minimum"] = md["lo"]
+    if md.get("hi") is not None:
+        extra["exclusiveMaximum" if md.get("hi_open") else "maximum"] = md["hi"]
+    if md.get("unit"):
+        extra["x-unit"] = md["unit"]
+    return extra
+
+
+def model_from_params(cls, name: str, *, live_only: bool = True) -> type[BaseModel]:
+    """A pydantic model whose optional fields are ``cls``'s parameters (partial update).
+
+    Each value is checked with the backend's own ``check_value``; a violation is
+    a ``param_range`` error naming the field and the allowed range.
+    """
+    owner = cls.__name__
+    fields: dict[str, Any] = {}
+    metas: dict[str, dict] = {}
+    for n, md in spec(cls):
+        if live_only and not md.get("live"):
+            continue
+        metas[n] = md
+        doc = md.get("doc", "") + (f" [{md['unit']}]" if md.get("unit") else "") + f"; {allowed_text(md)}"
+        fields[n] = (Optional[float], Field(None, description=doc, json_schema_extra=_schema_extra(md)))
+
+    def _check(v, info):
+        if v is None:
+            return v
+        md = metas[info.field_name]
+        try:
+            return check_value(owner, info.field_name, md, v)
+        except ParameterError as exc:
+            raise PydanticCustomError(
+                "param_range",
+                "{field} = {value} is not allowed: must be {allowed}",
+                {"field": exc.field, "value": exc.value, "allowed": exc.allowed},
+            ) from None
+
+    validators = {"check_range": field_validator(*metas, mode="before")(_check)}
+    return create_model(name, __config__=ConfigDict(extra="forbid"), __validators__=validators, **fields)
+
+
+GainsUpdate = model_from_params(Gains, "GainsUpdate")
+
+
+def _sim_model():
+    return model_from_params(SimKnobs, "SimUpdate")
+
+
+SimUpdate = _sim_model()
+
+
+class TrialStart(BaseModel):
+    """Start a trial.  Omitted fields keep the console's current choice."""
+
+    model_config = ConfigDict(extra="forbid")
+    controller: Optional[Literal["mip", "sac"]] = Field(None, description="MIP or SAC")
+    plant: Optional[str] = Field(None, description="plant registry name; must be the console's plant (e.g. 'sim')")
+    pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the two-link leg")
+    predictor: Optional[Literal["ilc", "paper"]] = Field(None, description="interaction predictor")
+    leg: Optional[Literal["1dof", "two-link"]] = Field(None, description="which leg (default: the console's, `mipexo serve --leg`)")
+    speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))
+
+    @field_validator("speed", mode="before")
+    @classmethod
+    def _check_speed(cls, v):
+        if v is None:
+            return v
+        try:
+            return check_value("SimKnobs", "speed", dict(spec(SimKnobs))["speed"], v)
+        except ParameterError as exc:
+            raise PydanticCustomError(
+                "param_range", "{field} = {value} is not allowed: must be {allowed}", {"field": exc.field, "value": exc.value, "allowed": exc.allowed}
+            ) from None
+
+
+class ControllerSet(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    controller: Literal["mip", "sac"]
+
+
+class RecordSet(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    on: bool
+
+
+class MarkIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    note: str = Field("mark", max_length=500)
+
+
+class EstopIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    reason: str = Field("", max_length=200)
+
+
