@@ -12,15 +12,15 @@ import sys
 
 # subcommand -> module defining ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
-    "serve": ("console.serve_cmd", "run the operator console (engine process + viser view + HTTP API), 127.0.0.1 by default"),
-    "simulate": ("console.simulate_cmd", "run one offline trial and write a CSV (and .rrd)"),
-    "reproduce": ("console.reproduce_cmd", "reproduce the paper's Table 1 (or Table 2 with --hualex)"),
-    "bench": ("console.bench_cmd", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
-    "replay": ("console.replay_cmd", "open a recorded .rrd in the Rerun viewer"),
-    "rig-emulator": ("console.rig_cmd", "run the simulated leg behind the CAN protocol"),
-    "sweep": ("console.study.sweep_cmd", "run a study's points (grid x random x seeds) on Dask into DIR/results.parquet"),
-    "tune": ("console.study.tune_cmd", "tune gains with Optuna over a set of conditions, under safety constraints"),
-    "study": ("console.study.report_cmd", "study tools: `study report DIR` draws a study's PNGs and one HTML page"),
+    "serve": ("console.commands.serve", "run the operator console (engine process + viser view + HTTP API), 127.0.0.1 by default"),
+    "simulate": ("console.commands.simulate", "run one offline trial and write a CSV (and .rrd)"),
+    "reproduce": ("console.commands.reproduce", "reproduce the paper's Table 1 (or Table 2 with --hualex)"),
+    "bench": ("console.commands.bench", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
+    "replay": ("console.commands.replay", "open a recorded .rrd in the Rerun viewer"),
+    "rig-emulator": ("console.commands.rig_emulator", "run the simulated leg behind the CAN protocol"),
+    "sweep": ("console.commands.sweep", "run a study's points (grid x random x seeds) on Dask into DIR/results.parquet"),
+    "tune": ("console.commands.tune", "tune gains with Optuna over a set of conditions, under safety constraints"),
+    "study": ("console.commands.study", "study tools: `study report DIR` draws a study's PNGs and one HTML page"),
 }
 
 

@@ -193,3 +193,11 @@ def test_cli_refuses_to_overwrite_and_names_bad_keys(swept, tmp_path, capsys):
     assert main(["sweep", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "[grid].'sensors.colour'" in err and "a field of sensors" in err
+
+
+def test_a_two_link_point_runs_through_the_same_adapter():
+    spec = parse_spec({"study": {"leg": "two-link", "duration": 1.5, "model_error": 0.2, "pilot": "gait", "speed": 0.8}, "grid": {"gains.k_s": [100.0, -1.0]}})
+    ok, bad = (evaluate(p) for p in spec.points())
+    assert ok["error"] is None and ok["fault"] is None and ok["n_cycles"] >= 1
+    assert 1e-4 < ok["rmse"] < 0.1 and 0.01 < ok["tau_h_rms"] <= ok["tau_h_peak"]
+    assert "Gains.k_s = -1.0" in bad["error"]

@@ -14,6 +14,7 @@
     predictor = "ilc"
     accel = "measured"
     rate = 1000.0               # control rate, Hz, [200, 2000]
+    speed = 1.0                 # two-link: walking speed of the gait pilot, m/s
     set = ["predictor.gate=true"]   # fixed --set overrides of every point
     sample_seed = 0             # seed of the [random] draws
 
@@ -60,6 +61,7 @@ _STUDY_DEFAULTS: dict[str, Any] = {
     "predictor": "ilc",
     "accel": "measured",
     "rate": 1000.0,
+    "speed": 1.0,
     "set": [],
     "sample_seed": 0,
 }
@@ -242,6 +244,9 @@ def _check_study(s: dict[str, Any]) -> None:
     if len(set(seeds)) != len(seeds):
         raise ParameterError("[study].seeds", seeds, "distinct integers")
     _check_model_error("[study].model_error", s["model_error"])
+    sp = s["speed"]
+    if not isinstance(sp, (int, float)) or isinstance(sp, bool) or not 0.0 < sp <= 3.0:
+        raise ParameterError("[study].speed", sp, "a walking speed in (0, 3] m/s")
     if not isinstance(s["pilot"], str) or not isinstance(s["preset"], str):
         raise ParameterError("[study].pilot/preset", (s["pilot"], s["preset"]), "names (strings)")
     if not isinstance(s["set"], list) or not all(isinstance(x, str) and "=" in x for x in s["set"]):

@@ -8,7 +8,9 @@ A *point* is a plain dict (picklable, so Dask can ship it):
 
     {"leg": "1dof", "duration": 4.0, "rate": 1000.0, "seed": 0,
      "controller": "mip", "model_error": 0.1, "pilot": "sine", "preset": "rig_like",
-     "predictor": "ilc", "accel": "measured", "set": ["gains.k_s=50.0", ...]}
+     "predictor": "ilc", "accel": "measured", "speed": 1.0, "set": ["gains.k_s=50.0", ...]}
+
+(``speed``, walking speed in m/s, is the two-link gait pilot's; ``preset`` the 1-DOF leg's.)
 
 ``run_point`` returns a flat dict of metrics; it raises on a bad point (the
 runner records the error and goes on).
@@ -23,7 +25,7 @@ from typing import Any
 __all__ = ["LEGS", "POINT_KEYS", "check_set_key", "run_point", "gains_of", "METRIC_COLUMNS", "CYCLE_COLUMNS"]
 
 LEGS = ("1dof", "two-link")
-POINT_KEYS = ("controller", "model_error", "pilot", "preset", "predictor", "accel")
+POINT_KEYS = ("controller", "model_error", "pilot", "preset", "predictor", "accel", "speed")
 """Keys of a point that are not ``SECTION.FIELD`` overrides (each a ``simulate`` option)."""
 
 METRIC_COLUMNS = (
@@ -123,6 +125,9 @@ def _two_link(point: dict) -> dict:
 
     if any(s.startswith("leg.") for s in point.get("set", ())):
         raise ParameterError("leg.*", [s for s in point["set"] if s.startswith("leg.")], "not set on the two-link leg (its leg section is TwoLinkParams)")
+    pilot = point.get("pilot", "gait")
+    if pilot not in ("gait", "sine"):  # "sine" is the study default; the two-link leg walks
+        raise ParameterError("pilot", pilot, "'gait' with leg = 'two-link'")
     mode = point.get("predictor", "ilc")
     base = {"predictor": two_link_predictor_params(mode=mode), "dmp": two_link_dmp_params(features="paper" if mode == "paper" else "zu")}
     from sim.plant import SensorParams
@@ -131,6 +136,7 @@ def _two_link(point: dict) -> dict:
     o = _overrides(point, base)
     engine = build_two_link_engine(
         controller=point.get("controller", "mip"),
+        speed=float(point.get("speed", 1.0)),
         model_error=float(point.get("model_error", 0.2)),
         accel=o.get("accel").source if o.get("accel") is not None else point.get("accel", "measured"),
         dt=1.0 / float(point.get("rate", 1000.0)),

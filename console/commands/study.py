@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
 
-    from ._report import report
+    from console.study import report
 
     try:
         rep = report(

@@ -27,7 +27,7 @@ def load(args: argparse.Namespace):
     """(spec, out dir) from the arguments; raises ParameterError on a bad spec or option."""
     from backend.params import ParameterError
 
-    from ._spec import load_spec
+    from console.study import load_spec
 
     spec = load_spec(args.spec)
     if args.workers is not None and not 1 <= args.workers <= 1024:
@@ -40,7 +40,7 @@ def load(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
 
-    from ._runner import Progress, run_study
+    from console.study import Progress, run_study
 
     try:
         spec, out = load(args)

@@ -6,7 +6,7 @@ import argparse
 import shutil
 import sys
 
-from .sweep_cmd import add_cluster_arguments, load
+from .sweep import add_cluster_arguments, load
 
 __all__ = ["add_arguments", "run"]
 
@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
 
-    from ._tune import parse_tune, tune
+    from console.study import parse_tune, tune
 
     try:
         spec, out = load(args)
