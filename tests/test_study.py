@@ -109,7 +109,7 @@ def test_resume_runs_only_the_missing_points(swept, client2, tmp_path):
 def test_same_seeds_give_identical_rows_on_one_and_two_workers(swept, tmp_path):
     out, _ = swept
     with local_client(workers=1) as c1:
-        run_study(_spec(), tmp_path, client=c1)
+        run_study(_spec(), tmp_path, client=c1, batch=3)  # and points shared out 3 to a task
     a = pq.read_table(out / "results.parquet").to_pylist()
     b = pq.read_table(tmp_path / "results.parquet").to_pylist()
     assert [r["point_id"] for r in a] == [r["point_id"] for r in b]

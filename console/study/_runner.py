@@ -20,7 +20,7 @@ from ._spec import StudySpec
 from ._table import ResultsTable, provenance, schema_for
 from ._trial import CYCLE_COLUMNS, METRIC_COLUMNS, run_point
 
-__all__ = ["evaluate", "local_client", "run_study", "StudyResult", "Progress"]
+__all__ = ["evaluate", "evaluate_batch", "local_client", "run_study", "StudyResult", "Progress"]
 
 
 def evaluate(point: dict[str, Any]) -> dict[str, Any]:
@@ -32,6 +32,11 @@ def evaluate(point: dict[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # a failing point is recorded, never stops the study
         return error_row(point, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
     return _row(point, out)
+
+
+def evaluate_batch(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The Dask task: several points, one after the other (see ``run_study``'s ``batch``)."""
+    return [evaluate(p) for p in points]
 
 
 def error_row(point: dict[str, Any], error: str, wall_s: float = 0.0) -> dict[str, Any]:
@@ -130,6 +135,7 @@ def run_study(
     resume: bool = False,
     progress: Callable[[int, bool], None] | None = None,
     flush_s: float = 1.0,
+    batch: int | None = None,
 ) -> StudyResult:
     """Run every point of ``spec`` not yet done into ``out/results.parquet``.
 
@@ -139,6 +145,8 @@ def run_study(
             ``point_id`` has no error-free row; without it an existing table is replaced.
         progress: called with (points done, whether that point failed).
         flush_s: rewrite the table at most this often.
+        batch: points per Dask task (default: enough tasks for 8 per worker, at most
+            16 points each), so the scheduler's cost per task is shared by short points.
 
     Ctrl-C (KeyboardInterrupt) cancels the points in flight, writes the finished
     rows and returns with ``interrupted=True``.
@@ -161,17 +169,20 @@ def run_study(
             if todo:
                 from distributed import as_completed
 
-                futures = client.map(evaluate, todo, pure=False)
-                by_key = {f.key: p for f, p in zip(futures, todo)}
+                n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+                size = batch or min(16, max(1, len(todo) // (8 * n_workers)))
+                chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+                futures = client.map(evaluate_batch, chunks, pure=False)
+                by_key = {f.key: c for f, c in zip(futures, chunks)}
                 for fut in as_completed(futures):
-                    row = _result(fut, by_key[fut.key])
-                    row.update(prov)
-                    table.add(row)
-                    ran += 1
-                    bad = row["error"] is not None
-                    failed += int(bad)
-                    if progress:
-                        progress(ran, bad)
+                    for row in _result(fut, by_key[fut.key]):
+                        row.update(prov)
+                        table.add(row)
+                        ran += 1
+                        bad = row["error"] is not None
+                        failed += int(bad)
+                        if progress:
+                            progress(ran, bad)
         except KeyboardInterrupt:
             interrupted = True
             for f in futures:
@@ -181,9 +192,10 @@ def run_study(
     return StudyResult(out / "results.parquet", len(points), len(points) - len(todo), ran, failed, interrupted, time.perf_counter() - t0)
 
 
-def _result(fut, point: dict[str, Any]) -> dict[str, Any]:
-    """The row of a finished future; a worker that died still gives a row with ``error``."""
+def _result(fut, chunk: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of a finished task; a worker that died still gives rows with ``error``."""
     if fut.status != "error":
         return fut.result()
     exc = fut.exception()
-    return error_row(point, "worker failed: " + "".join(traceback.format_exception_only(type(exc), exc)).strip())
+    why = "worker failed: " + "".join(traceback.format_exception_only(type(exc), exc)).strip()
+    return [error_row(p, why) for p in chunk]
