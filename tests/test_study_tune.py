@@ -60,6 +60,16 @@ def test_grid_tune_finds_the_brute_force_optimum_and_writes_a_loadable_preset(cl
     for t in trials:
         assert t["objective"] == pytest.approx(brute[t["gains.learn_gain"]][0], rel=1e-12)
     assert (tmp_path / "tune.db").exists() and (tmp_path / "best_gains.evidence.json").exists()
+    # the preset drives `simulate --gains-file`, and --set still overrides it
+    import json
+
+    from console.cli import main
+
+    csv = tmp_path / "run.csv"
+    assert main(["simulate", "--duration", "1.0", "--gains-file", str(res.preset), "--set", "gains.k_d=12", "--csv", str(csv)]) == 0
+    used = json.loads((tmp_path / "run.csv.json").read_text())["gains"]
+    assert used == {**gains, "k_d": 12.0}
+    assert main(["simulate", "--duration", "1.0", "--gains-file", str(tmp_path / "none.toml"), "--csv", str(csv)]) == 2
 
 
 def test_tpe_finds_the_interior_optimum_of_a_continuous_gain(client2, brute, tmp_path):

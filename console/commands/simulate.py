@@ -40,6 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="override any parameter, e.g. leg.J=0.05 gains.alpha=50 sensors.velocity_noise=0.01 predictor.gate=false "
         "(sections: leg, sensors, gains, predictor, dmp, accel, limits); repeatable",
     )
+    p.add_argument("--gains-file", metavar="PATH", help="start from the [gains] of a preset file (mipexo tune's best_gains.toml); --set still overrides")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,6 +60,11 @@ def run(args: argparse.Namespace) -> int:
         from backend.control import AccelParams, PredictorParams
 
         base = {"predictor": PredictorParams(mode=args.predictor), "accel": AccelParams(source=args.accel)}
+        if args.gains_file:
+            from backend.gains import Gains
+            from console.study import load_gains_file
+
+            base["gains"] = Gains(**load_gains_file(args.gains_file))
         o = parse_overrides(args.set, base)
         engine = build_engine(
             controller=args.controller,

@@ -276,7 +276,12 @@ def load_gains_file(path: str | Path) -> dict[str, float]:
     """The ``[gains]`` table of a preset file written by ``mipexo tune`` (validated as Gains)."""
     import tomllib
 
-    doc = tomllib.loads(Path(path).read_text())
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ParameterError("--gains-file", str(path), "an existing preset file (TOML with a [gains] table)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("--gains-file", str(path), "valid TOML", str(exc)) from None
     gains = doc.get("gains")
     if not isinstance(gains, dict):
         raise ParameterError("[gains]", gains, f"a table of gains in {path}")
