@@ -64,6 +64,7 @@ def test_two_worker_study_writes_the_documented_schema(swept):
         "rmse": pa.float64(), "rmse_steady": pa.float64(), "tau_h_rms": pa.float64(), "tau_h_peak": pa.float64(),
         "error": pa.string(), "wall_s": pa.float64(), "fault": pa.string(), "cycle_tau_h_peak": pa.list_(pa.float64()),
         "mipexo_version": pa.string(), "git_rev": pa.string(),
+        "leg": pa.string(), "duration": pa.float64(), "model_error": pa.float64(), "preset": pa.string(), "overrides": pa.string(),
     }
     for name, typ in want.items():
         assert s.field(name).type == typ, name
@@ -79,6 +80,9 @@ def test_two_worker_study_writes_the_documented_schema(swept):
         assert r["n_cycles"] >= 1 and len(r["cycle_tau_h_peak"]) == r["n_cycles"]
         assert max(r["cycle_tau_h_peak"]) <= r["tau_h_peak"] + 1e-12
         assert r["wall_s"] > 0 and r["git_rev"] != ""
+        assert (r["leg"], r["duration"], r["model_error"], r["preset"]) == ("1dof", DURATION, 0.0, "rig_like")
+        assert r["overrides"] == f"gains.k_s=50.0 gains.alpha={r['gains.alpha']!r}"
+    assert s.get_field_index("controller") == 0 and s.names.count("controller") == 1  # a varied key is not repeated
 
 
 def test_a_failing_point_is_recorded_and_the_rest_complete(swept):

@@ -39,7 +39,7 @@ def _varied(rows: list[dict]) -> list[str]:
     out = []
     for k in keys:
         vals = {r[k] for r in rows if r.get(k) is not None}
-        if len(vals) >= 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+        if k not in ("duration", "rate") and len(vals) >= 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
             out.append(k)
     return out
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from ._spec import StudySpec
-from ._table import ResultsTable, provenance, schema_for
+from ._table import CONFIG_COLUMNS, ResultsTable, provenance, schema_for
 from ._trial import CYCLE_COLUMNS, METRIC_COLUMNS, run_point
 
 __all__ = ["evaluate", "evaluate_batch", "local_client", "run_study", "StudyResult", "Progress"]
@@ -50,7 +50,10 @@ def _row(point: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
     row = dict(point["params"])
     row.update(out)
     cfg = point["config"]
-    row.update(seed=point["seed"], point_id=point["point_id"], leg=cfg["leg"], duration=float(cfg["duration"]), pilot=str(cfg["pilot"]), preset=str(cfg["preset"]))
+    row.update(seed=point["seed"], point_id=point["point_id"])
+    for k, (_, conv) in CONFIG_COLUMNS.items():
+        if k not in row:
+            row[k] = " ".join(cfg["set"]) if k == "overrides" else conv(cfg[k])
     return row
 
 

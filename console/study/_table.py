@@ -14,7 +14,11 @@ Columns (a contract; extend, never rename):
 - ``error`` (null when the point ran, else the exception's text);
 - ``wall_s`` (wall-clock seconds of the trial on its worker: the only column
   that differs between two runs of the same spec);
-- provenance: ``leg``, ``duration``, ``pilot``, ``preset``, ``mipexo_version``, ``git_rev``.
+- the rest of the point's configuration, for each of these not varied (so every row
+  describes itself): ``leg``, ``duration`` (s), ``rate`` (Hz), ``controller``,
+  ``model_error``, ``pilot``, ``preset``, ``predictor``, ``accel``, ``speed`` (m/s),
+  ``overrides`` (the point's ``--set`` items, space-separated);
+- provenance: ``mipexo_version``, ``git_rev``.
 
 The file is rewritten whole (to a temporary file, then renamed) at most every
 ``flush_s`` seconds, so at any moment it is a valid table of the points
@@ -34,10 +38,18 @@ import pyarrow.parquet as pq
 
 from ._trial import CYCLE_COLUMNS, METRIC_COLUMNS
 
-__all__ = ["ResultsTable", "provenance", "schema_for", "FIXED_COLUMNS", "COMPARED_EXCLUDED"]
+__all__ = ["ResultsTable", "provenance", "schema_for", "FIXED_COLUMNS", "CONFIG_COLUMNS", "COMPARED_EXCLUDED"]
 
 _INT_METRICS = ("saturated_ticks", "n_cycles")
-FIXED_COLUMNS = ("seed", "point_id", *METRIC_COLUMNS, *CYCLE_COLUMNS, "error", "wall_s", "leg", "duration", "pilot", "preset", "mipexo_version", "git_rev")
+CONFIG_COLUMNS: dict[str, tuple[pa.DataType, type]] = {
+    "leg": (pa.string(), str), "duration": (pa.float64(), float), "rate": (pa.float64(), float),
+    "controller": (pa.string(), str), "model_error": (pa.float64(), float), "pilot": (pa.string(), str),
+    "preset": (pa.string(), str), "predictor": (pa.string(), str), "accel": (pa.string(), str),
+    "speed": (pa.float64(), float), "overrides": (pa.string(), str),
+}
+"""A point's configuration columns (type in the table, conversion), written when not varied."""
+FIXED_COLUMNS = ("seed", "point_id", *METRIC_COLUMNS, *CYCLE_COLUMNS, "error", "wall_s", "mipexo_version", "git_rev")
+"""Columns that are never a study's axis."""
 COMPARED_EXCLUDED = ("wall_s",)
 """Columns that may differ between two runs of the same spec (wall-clock data)."""
 
@@ -59,8 +71,8 @@ def schema_for(axes: dict[str, list]) -> pa.Schema:
     fields += [pa.field(m, pa.string() if m == "fault" else pa.int64() if m in _INT_METRICS else pa.float64()) for m in METRIC_COLUMNS]
     fields += [pa.field(c, pa.list_(pa.float64())) for c in CYCLE_COLUMNS]
     fields += [pa.field("error", pa.string()), pa.field("wall_s", pa.float64())]
-    fields += [pa.field(k, pa.string()) for k in ("leg",)] + [pa.field("duration", pa.float64())]
-    fields += [pa.field(k, pa.string()) for k in ("pilot", "preset", "mipexo_version", "git_rev")]
+    fields += [pa.field(k, t) for k, (t, _) in CONFIG_COLUMNS.items() if k not in axes]
+    fields += [pa.field(k, pa.string()) for k in ("mipexo_version", "git_rev")]
     return pa.schema(fields)
 
 
