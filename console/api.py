@@ -432,10 +432,14 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
 
     for r in (status_router, gains_router, trials_router, safety_router, recordings_router, telemetry_router):
         app.include_router(r, prefix="/api")
+    from .catalog import routers as catalog_routers  # /api/subjects, /api/sessions, /api/trials, /api/presets, /trials (app.state.catalog)
+
+    for r in catalog_routers():
+        app.include_router(r)
 
     @app.get("/", include_in_schema=False)
     def root() -> dict:
-        return {"api": "/api/status", "docs": "/docs", "telemetry": "/api/telemetry"}
+        return {"api": "/api/status", "docs": "/docs", "telemetry": "/api/telemetry", "trials": "/trials"}
 
     return app
 

@@ -83,7 +83,7 @@ class Event:
     time: float
     """Wall clock (s since the epoch)."""
     kind: str
-    """"gain", "sim", "mark", "fault", "trial", "controller", "record"."""
+    """"gain", "sim", "mark", "fault", "trial", "controller", "record", "catalog"."""
     source: str
     text: str
     data: dict = field(default_factory=dict)
@@ -309,6 +309,12 @@ class Runtime:
             self._subscribers.remove(fn)
         except ValueError:
             pass
+
+    def notify(self, kind: str, source: str, text: str, **data) -> Event:
+        """An event from another part of the console (e.g. ``catalog``) to the subscribers and the recording."""
+        ev = Event(time.time(), kind, source, text, data)
+        self._emit(ev)
+        return ev
 
     def _emit(self, ev: Event) -> None:
         self.events.append(ev)

@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="bind address of the API and the view (default 127.0.0.1)")
     p.add_argument("--recordings", default="recordings", metavar="DIR", help="directory of the trial .rrd files (default ./recordings)")
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz, 200-2000 (default 1000)")
+    p.add_argument("--catalog", default=None, metavar="PATH", help="trial catalogue (SQLite; default: catalog.sqlite in the recordings folder)")
     p.add_argument("--no-record", action="store_true", help="start with recording off")
     p.add_argument("--heartbeat-timeout", type=float, default=0.5, help="engine goes safe after this many seconds without the console (default 0.5)")
 
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
 
     from .api import create_app
+    from .catalog import attach as attach_catalog
     from .runtime import Runtime
     from .view import ConsoleView
 
@@ -72,10 +74,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"mipexo serve: {exc}", file=sys.stderr)
         return 2
     rt.start()
-    view = None
+    view = catalog = None
     try:
-        view = ConsoleView(rt, host=args.host, port=args.viser_port).start()
+        catalog = attach_catalog(rt, path=args.catalog)  # files every trial (docs/CATALOG.md)
+        view = ConsoleView(rt, host=args.host, port=args.viser_port, catalog=catalog).start()
         app = create_app(rt)
+        app.state.catalog = catalog
         config = uvicorn.Config(app, host=args.host, port=args.api_port, log_level="warning", lifespan="on")
         server = uvicorn.Server(config)
         info = rt.engine_info
@@ -85,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  API docs:       http://{args.host}:{args.api_port}/docs", flush=True)
         print(f"  telemetry (WS): ws://{args.host}:{args.api_port}/api/telemetry", flush=True)
         print(f"  recordings:     {rt.recordings.resolve()}", flush=True)
+        print(f"  trials:         http://{args.host}:{args.api_port}/trials   catalogue {catalog.status()['path'] or 'UNAVAILABLE: ' + str(catalog.error)}", flush=True)
         print(f"  engine:         pid {info.get('pid')}, {args.rate:g} Hz, {info.get('rt')} ({info.get('rt_detail')}), plant {args.plant}" + (f" ({args.preset})" if args.plant == "sim" else "") + f", {rt.leg} leg", flush=True)
         print(f"  shared memory:  {rt.ring.name} {rt.status_block.name}", flush=True)
         print("Ctrl-C stops.", flush=True)
@@ -93,4 +98,6 @@ def run(args: argparse.Namespace) -> int:
         if view is not None:
             view.close()
         rt.close()
+        if catalog is not None:
+            catalog.close()
     return 0
