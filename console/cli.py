@@ -18,6 +18,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("console.bench_cmd", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
     "replay": ("console.replay_cmd", "open a recorded .rrd in the Rerun viewer"),
     "rig-emulator": ("console.rig_cmd", "run the simulated leg behind the CAN protocol"),
+    "trials": ("console.catalog.trials_cmd", "the trial catalogue: list, show, export (CSV/Parquet), report"),
+    "subjects": ("console.catalog.subjects_cmd", "the subjects of the trial catalogue: list, add, show, update"),
 }
 
 
