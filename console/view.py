@@ -97,8 +97,11 @@ class ConsoleView:
         window: seconds shown in the plots.
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, catalog=None) -> None:
         self.rt = runtime
+        self.catalog = catalog
+        """The console's :class:`console.catalog.CatalogLink` (presets, warm/cold predictor), or None."""
+        self.catalog_gui = None
         self.host, self.port = host, port
         self.fps = fps
         self.window = window
@@ -249,6 +252,10 @@ class ConsoleView:
                     if md.get("live") and name not in TWO_LINK_ONLY:
                         self._add_slider(name, md, rt.sim)
             self._build_two_link_gui()
+        if self.catalog is not None:
+            from .catalog._view import add_catalog_gui
+
+            self.catalog_gui = add_catalog_gui(self.server, rt, self.catalog, say=self._say)
         self.message = gui.add_markdown("")
         with gui.add_folder("Events", expand_by_default=False):
             self.events_md = gui.add_markdown("")
@@ -472,4 +479,6 @@ class ConsoleView:
         ]
         if not st["engine_alive"]:
             lines.insert(0, "**ENGINE PROCESS NOT RUNNING**")
+        if self.catalog_gui is not None:
+            self.catalog_gui.refresh()
         self.status_md.content = "  \n".join(lines)
