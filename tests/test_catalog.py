@@ -17,7 +17,7 @@ import pytest
 from backend.params import ParameterError
 from backend.telemetry import SAMPLE_DTYPE
 from console.catalog import SCHEMA_VERSION, Catalog, CatalogError, read_trial, recover_interrupted, trial_metrics
-from console.recorder import TrialRecorder
+from console.recording.recorder import TrialRecorder
 
 RATE = 1000.0
 ERR = 0.01  # theta_h - theta (rad)

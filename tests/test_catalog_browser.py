@@ -25,10 +25,10 @@ def console(tmp_path_factory):
         if os.environ.get("CI"):
             pytest.fail(msg)
         pytest.skip(msg)
-    from console.api import ApiServerThread, create_app
+    from console.web.api import ApiServerThread, create_app
     from console.catalog import attach
-    from console.runtime import Runtime
-    from console.view import ConsoleView
+    from console.live.runtime import Runtime
+    from console.web.view import ConsoleView
 
     rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()
     link = attach(rt)

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from console.api import create_app
+from console.web.api import create_app
 from console.catalog import attach
-from console.recorder import read_scalars
-from console.runtime import Runtime
+from console.recording.recorder import read_scalars
+from console.live.runtime import Runtime
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]

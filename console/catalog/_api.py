@@ -18,7 +18,8 @@ from starlette.requests import HTTPConnection
 
 from backend.gains import Gains
 
-from ..api import _clean, model_from_params
+from ..web.models import model_from_params
+from ..web.routers import _clean
 from ._store import SUBJECT_FIELDS, TRIAL_SORT_KEYS, CatalogError
 
 __all__ = ["router", "get_link"]

@@ -118,7 +118,7 @@ class CatalogLink:
     """One console's catalogue: subscribes to the runtime, writes in its own thread.
 
     Args:
-        runtime: the console :class:`~console.runtime.Runtime` (events, gains, trials).
+        runtime: the console :class:`~console.live.runtime.Runtime` (events, gains, trials).
         catalog: the open catalogue, or None when it could not be opened (``error`` says why).
         error: why there is no catalogue.
     """

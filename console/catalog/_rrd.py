@@ -1,7 +1,7 @@
 """Reading a trial's .rrd back for the catalogue: per-tick columns, log lines, gain series, metrics.
 
 One pass over ``rerun.chunk.RrdReader(path).stream()`` (a file whose console was
-killed is salvaged first, :func:`console.recorder.salvage_rrd`).  The metrics
+killed is salvaged first, :func:`console.recording.recorder.salvage_rrd`).  The metrics
 are :func:`sim.scenarios.metrics` -- the same figures as ``simulate`` and
 ``reproduce`` -- computed on the recorded ticks, plus per-mode figures where
 MIP and SAC both ran in one trial.
@@ -18,7 +18,7 @@ from typing import Iterable
 
 import numpy as np
 
-from ..recorder import PLOTTED, PLOTTED_TWO_LINK, salvage_rrd
+from ..recording.recorder import PLOTTED, PLOTTED_TWO_LINK, salvage_rrd
 
 __all__ = ["TrialData", "read_trial", "trial_metrics", "MODE_NAMES"]
 

@@ -1,7 +1,7 @@
 """One Rerun web viewer per console, serving a trial's recording (what ``mipexo replay --web`` runs).
 
 The viewer is the ``rerun`` command in its own process group
-(:func:`console.replay_cmd.viewer_command`), bound to 127.0.0.1 on two free
+(:func:`console.commands.replay.viewer_command`), bound to 127.0.0.1 on two free
 ports; opening another trial stops the previous viewer first.
 """
 
@@ -44,8 +44,8 @@ class WebViewer:
         Raises:
             RuntimeError: the ``rerun`` command is missing or did not start listening within ``timeout``.
         """
-        from ..recorder import salvage_rrd
-        from ..replay_cmd import viewer_command
+        from ..recording.recorder import salvage_rrd
+        from ..commands.replay import viewer_command
 
         readable, _ = salvage_rrd(path)
         with self._lock:
@@ -72,7 +72,7 @@ class WebViewer:
             self._stop_locked()
 
     def _stop_locked(self) -> None:
-        from ..replay_cmd import _stop_group
+        from ..commands.replay import _stop_group
 
         if self.proc is not None:
             _stop_group(self.proc)

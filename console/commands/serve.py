@@ -45,10 +45,10 @@ def run(args: argparse.Namespace) -> int:
 
     from backend.params import ParameterError
 
-    from .api import create_app
-    from .catalog import attach as attach_catalog
-    from .runtime import Runtime
-    from .view import ConsoleView
+    from console.catalog import attach as attach_catalog
+    from console.live.runtime import Runtime
+    from console.web.api import create_app
+    from console.web.view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this
     for flag, key in (("can_interface", "interface"), ("can_channel", "channel"), ("can_bitrate", "bitrate")):
