@@ -242,3 +242,21 @@ def test_cli_list_json_export_and_report(tmp_path):
     assert (tmp_path / "rep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     missing = subprocess.run([sys.executable, "-m", "console", "trials", "list", "--catalog", str(tmp_path / "none.sqlite")], capture_output=True, text=True)
     assert missing.returncode != 0 and "no trial catalogue" in missing.stderr
+
+
+def test_simulate_files_its_run_in_a_catalogue(tmp_path):
+    db = tmp_path / "lab.sqlite"
+    out = subprocess.run(
+        [sys.executable, "-m", "console", "simulate", "--controller", "sac", "--duration", "3", "--csv", str(tmp_path / "r.csv"), "--rrd", str(tmp_path / "r.rrd"), "--catalog", str(db)],
+        capture_output=True, text=True, cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    sidecar = json.loads((tmp_path / "r.csv.json").read_text())
+    with Catalog(db) as c:
+        (t,) = c.trials()
+        assert t["origin"] == "simulate" and t["status"] == "done" and t["controller"] == "sac" and t["ticks"] == sidecar["ticks"]
+        assert t["rmse"] == sidecar["metrics"]["rmse"] and t["tau_h_rms"] == sidecar["metrics"]["tau_h_rms"]
+        kinds = sorted(f["kind"] for f in c.files(t["id"]))
+        assert kinds == ["other", "other", "rrd"]
+        # the run's own figures agree with the figures of its recording
+        assert trial_metrics(read_trial(tmp_path / "r.rrd"))["rmse"] == pytest.approx(t["rmse"], rel=1e-6)

@@ -173,7 +173,8 @@ def run_live(args) -> dict:
     ``recordings`` (directory; default a temporary one, removed afterwards),
     ``browser_nice`` (niceness given to the browser's processes, default 5;
     None leaves Chromium's own: it raises its GPU process to -8), ``leg`` ("1dof", the
-    default, or "two-link": the HUALEX leg walking at 1 m/s).
+    default, or "two-link": the HUALEX leg walking at 1 m/s), ``catalog`` (file the trial and
+    every gain change in a trial catalogue, :func:`console.catalog.attach`).
     """
     from playwright.sync_api import sync_playwright
 
@@ -195,10 +196,16 @@ def run_live(args) -> dict:
     profile = tempfile.mkdtemp(prefix="mipexo-chromium-")
     out: dict = {"duration_s": duration, "rate_set_hz": rate, "host_cpus": os.cpu_count(), "leg": leg}
     rt = Runtime(recordings=rec_dir, rate=rate, leg=leg).start()
-    view = api = ws = None
+    view = api = ws = link = None
     try:
-        view = ConsoleView(rt, port=_free_port()).start()
-        api = ApiServerThread(create_app(rt), port=_free_port()).start()
+        if getattr(args, "catalog", False):
+            from console.catalog import attach
+
+            link = attach(rt, path=Path(rec_dir) / "bench-catalog.sqlite")
+        view = ConsoleView(rt, port=_free_port(), catalog=link).start()
+        app = create_app(rt)
+        app.state.catalog = link
+        api = ApiServerThread(app, port=_free_port()).start()
         out["realtime"] = {"policy": rt.engine_info.get("rt"), "detail": rt.engine_info.get("rt_detail")}
         with sync_playwright() as p:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
@@ -301,6 +308,10 @@ def run_live(args) -> dict:
             "ws_p99<=50ms": (out["engine_to_websocket_ms"]["p99"] or 1e9) <= 50.0,
         }
         out["goals"] = g
+        if link is not None:
+            link.sync(30.0)
+            row = link.catalog.trial(trial["id"])
+            out["catalog"] = {"status": row["status"], "gain_changes_filed": len(row["gain_changes"]), "dropped_writes": link.dropped}
         return out
     finally:
         if ws is not None:
@@ -310,6 +321,8 @@ def run_live(args) -> dict:
         if view is not None:
             view.close()
         rt.close()
+        if link is not None:
+            link.close()
         shutil.rmtree(profile, ignore_errors=True)
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -330,6 +343,9 @@ def format_live(r: dict) -> str:
         f"  recording          {rec['ticks_kept']} ticks kept, {rec['ticks_lost']} lost, coverage {f(rec['coverage'], '.4%')}",
         "  goals              " + ", ".join(f"{k} {'ok' if v else 'MISSED'}" for k, v in r["goals"].items()),
     ]
+    if "catalog" in r:
+        c = r["catalog"]
+        lines.append(f"  catalogue          trial {c['status']}, {c['gain_changes_filed']} gain changes filed, {c['dropped_writes']} writes dropped")
     return "\n".join(lines)
 
 

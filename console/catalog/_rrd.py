@@ -81,6 +81,7 @@ def read_trial(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> TrialD
         paths = [paths]
     parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
     logs: list[tuple[float, str, str]] = []
+    offline: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     gains: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     salvaged = []
     roots = {**PLOTTED, **PLOTTED_TWO_LINK}
@@ -104,6 +105,10 @@ def read_trial(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> TrialD
                     tick = np.asarray(rb.column(names.index("tick")).to_numpy(zero_copy_only=False), dtype=np.int64)
                     y = _as_2d(rb.column(names.index("Scalars:scalars")), len(roots[root]))
                     parts.setdefault(root, []).append((tick, t, y))
+                elif "tick" not in names and "Scalars:scalars" in names and ent.count("/") == 2 and not ent.startswith(("/gains/", "/log/")):
+                    # an offline recording (console.recording.offline_rrd): one entity per signal, engine time only
+                    y = _as_2d(rb.column(names.index("Scalars:scalars")), 1)[:, 0]
+                    offline.setdefault(ent.rsplit("/", 1)[1], []).append((t, y))
                 elif ent.startswith("/gains/") and "Scalars:scalars" in names:
                     y = _as_2d(rb.column(names.index("Scalars:scalars")), 1)[:, 0]
                     gains.setdefault(ent.removeprefix("/gains/"), []).append((t, y))
@@ -129,6 +134,15 @@ def read_trial(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> TrialD
             cols["tick"], cols["t"] = tick, tt
         for k, name in enumerate(fields):
             cols[name] = np.interp(ref_tick, tick, y[:, k]) if not np.array_equal(tick, ref_tick) and len(tick) else y[:, k]
+    if not cols and offline:
+        for k, v in offline.items():
+            tt = np.concatenate([a for a, _ in v])
+            y = np.concatenate([b for _, b in v])
+            o = np.argsort(tt, kind="stable")
+            if "t" not in cols:
+                cols["t"], cols["tick"] = tt[o], np.arange(len(tt))
+            cols[k] = y[o]
+        cols.setdefault("gait_event", np.zeros(len(cols["t"])))  # not recorded offline: no per-cycle figures
     if two:  # the 1-DOF names carry the hip, as in the ring and the CSV
         for base in ("theta_h", "theta", "theta_hat", "tau_h", "tau_hat_h", "tau_c", "tau_cmd"):
             if f"{base}_hip" in cols:

@@ -15,6 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", action="store_true", help="benchmark the live console (engine process + console + headless browser)")
     p.add_argument("--can", action="store_true", help="benchmark the CAN round trip (virtual bus and loopback transport)")
     p.add_argument("--duration", type=float, default=60.0, help="--live: seconds to run (default 60)")
+    p.add_argument("--catalog", action="store_true", help="--live: run twice, without and with the trial catalogue filing the trial and every gain change (before/after in one run)")
     p.add_argument("--repeat", type=int, default=5, help="offline: repetitions of each timing (default 5)")
 
 
@@ -92,8 +93,15 @@ def run(args: argparse.Namespace) -> int:
     if args.live:
         from console.bench.live import format_live, run_live
 
-        doc["live"] = run_live(args)
-        print(format_live(doc["live"]))
+        if getattr(args, "catalog", False):
+            from types import SimpleNamespace
+
+            for key, on in (("live_without_catalog", False), ("live_with_catalog", True)):
+                doc[key] = run_live(SimpleNamespace(**{**vars(args), "catalog": on}))
+                print(("with" if on else "without") + " the trial catalogue:\n" + format_live(doc[key]))
+        else:
+            doc["live"] = run_live(args)
+            print(format_live(doc["live"]))
     if args.can:
         from console.bench.can import run_can
 

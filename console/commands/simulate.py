@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
     p.add_argument("--csv", required=True, metavar="PATH", help="per-tick CSV; PATH.json gets every parameter")
     p.add_argument("--rrd", metavar="PATH", help="also write a Rerun recording")
+    p.add_argument("--catalog", metavar="PATH", help="also file the run in this trial catalogue (origin simulate; docs/CATALOG.md)")
     p.add_argument(
         "--set",
         action="append",
@@ -46,6 +47,9 @@ def run(args: argparse.Namespace) -> int:
     if args.leg == "two-link":
         from console.commands.two_link import simulate_two_link
 
+        if getattr(args, "catalog", None):
+            print("error: --catalog files 1-DOF runs only (the two-link leg is not filed yet: docs/CATALOG.md)", file=sys.stderr)
+            return 2
         return simulate_two_link(args)
     from sim.scenarios import build_engine, metrics, parse_overrides, run_trial
 
@@ -117,6 +121,12 @@ def run(args: argparse.Namespace) -> int:
         f"RMS tau_h {m['tau_h_rms']:.3e} N·m; {log.n} ticks in {wall:.2f} s -> {csv}"
         + (f", {args.rrd}" if args.rrd else "")
     )
+    if getattr(args, "catalog", None):
+        from console.catalog._offline import file_offline_trial
+
+        files = {"rrd": args.rrd, "csv": csv, "json": str(csv) + ".json"}
+        tid = file_offline_trial(args.catalog, origin="simulate", controller=args.controller, pilot=args.pilot, predictor=args.predictor, leg="1dof", rate=args.rate, ticks=log.n, gains=sidecar["gains"], metrics={**sidecar["metrics"], "cycles": m["cycles"]}, files=files, fault=engine.safety.fault, meta={"overrides": list(args.set), "model_error": args.model_error})
+        print(f"filed as trial {tid} in {args.catalog}")
     if engine.safety.fault:
         print(f"warning: the trial ended in fault {engine.safety.fault}: {engine.safety.fault_detail}", file=sys.stderr)
         return 1
