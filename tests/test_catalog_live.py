@@ -220,3 +220,21 @@ def test_corrupt_catalogue_is_reported_and_recording_goes_on(tmp_path):
         cols = read_scalars(done["recording_summary"]["file"], ["/angles/theta"])
         assert len(np.unique(cols["/angles/theta"][0])) == done["ticks"] > 1000
         link.close()
+
+
+def test_two_link_trial_is_filed_per_joint(live):
+    rt, link = live["rt"], live["link"]
+    trial = rt.start_trial(leg="two-link", controller="mip", source="test")
+    time.sleep(2.5)
+    done = rt.stop_trial(source="test")
+    assert link.sync(30.0)
+    t = link.catalog.trial(trial["id"])
+    assert t["status"] == "done" and t["leg"] == "two-link" and t["pilot"] == "gait"
+    path = done["recording_summary"]["file"]
+    cols = read_scalars(path, ["/hip/angles/theta_h_hip", "/hip/angles/theta_hip", "/knee/angles/theta_h_knee", "/knee/angles/theta_knee", "/knee/torques/tau_h_knee"])
+    for j in ("hip", "knee"):
+        e = cols[f"/{j}/angles/theta_h_{j}"][1] - cols[f"/{j}/angles/theta_{j}"][1]
+        assert t["metrics"]["joints"][j]["rmse"] == pytest.approx(np.sqrt(np.mean(e * e)), rel=1e-9), j
+    tau_k = cols["/knee/torques/tau_h_knee"][1]
+    assert t["metrics"]["joints"]["knee"]["tau_h_rms"] == pytest.approx(np.sqrt(np.mean(tau_k * tau_k)), rel=1e-9)
+    assert t["rmse"] == t["metrics"]["joints"]["hip"]["rmse"]  # the top-level figures are the hip's

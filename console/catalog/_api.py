@@ -20,7 +20,7 @@ from backend.gains import Gains
 
 from ..web.models import model_from_params
 from ..web.routers import _clean
-from ._store import SUBJECT_FIELDS, TRIAL_SORT_KEYS, CatalogError
+from ._store import TRIAL_SORT_KEYS, CatalogError
 
 __all__ = ["router", "get_link"]
 
@@ -56,11 +56,6 @@ def _guard(fn):
 
 
 # -- models ---------------------------------------------------------------------------
-def _measure(name: str):
-    lo, hi, unit = SUBJECT_FIELDS[name]
-    return (Optional[float], Field(None, gt=lo, lt=hi, description=f"[{unit}], in ({lo:g}, {hi:g})"))
-
-
 class SubjectIn(BaseModel):
     """A subject: a lab code and, where known, body mass and segment lengths (no other personal data)."""
 

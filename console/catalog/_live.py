@@ -258,9 +258,9 @@ class CatalogLink:
                         continue
                     self.dropped += 1
                     break
-                except Exception as exc:  # a bug must not end the writer
-                    self._broken(exc)
+                except Exception as exc:  # one bad write (a bug, a constraint) must not end the writer
                     self.dropped += 1
+                    self.runtime.notify("catalog", "catalog", f"catalogue write failed: {type(exc).__name__}: {exc}")
                     break
 
     # -- events (any thread: copy and queue, never block) ------------------------

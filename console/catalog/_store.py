@@ -114,6 +114,8 @@ class Catalog(PresetsMixin):
             self._db.execute("PRAGMA foreign_keys = ON")
             mode = self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
             self.journal_mode = str(mode)
+            # WAL + NORMAL: no fsync per commit (a crashed console loses nothing; a power cut the last commits)
+            self._db.execute("PRAGMA synchronous = NORMAL")
             check = self._db.execute("PRAGMA quick_check").fetchone()[0]
             if check != "ok":
                 raise sqlite3.DatabaseError(f"integrity check failed: {check}")

@@ -11,7 +11,7 @@ import json
 import sys
 
 from ._store import SUBJECT_FIELDS
-from .trials_cmd import _catalog_arg, _fmt
+from .trials_cmd import _fmt, action
 
 __all__ = ["add_arguments", "run"]
 
@@ -25,20 +25,10 @@ def _measures(p: argparse.ArgumentParser) -> None:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
-    ls = sub.add_parser("list", help="subjects with their trial counts")
-    _catalog_arg(ls)
-    ls.add_argument("--json", action="store_true")
-    add = sub.add_parser("add", help="add a subject")
-    add.add_argument("code", help="lab code, e.g. S07")
-    _catalog_arg(add)
-    _measures(add)
-    sh = sub.add_parser("show", help="one subject, its sessions and trials (JSON)")
-    sh.add_argument("code")
-    _catalog_arg(sh)
-    up = sub.add_parser("update", help="change a subject's name, notes or measures")
-    up.add_argument("code")
-    _catalog_arg(up)
-    _measures(up)
+    action(sub, "list", "subjects with their trial counts").add_argument("--json", action="store_true")
+    _measures(action(sub, "add", "add a subject (CODE: a lab code, e.g. S07)", positional="code"))
+    action(sub, "show", "one subject, its sessions and trials (JSON)", positional="code")
+    _measures(action(sub, "update", "change a subject's name, notes or measures", positional="code"))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -26,27 +26,30 @@ def _catalog_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--catalog", default="recordings/catalog.sqlite", metavar="PATH", help="the catalogue (default: recordings/catalog.sqlite, where `mipexo serve` keeps it)")
 
 
+def action(sub, name: str, help_text: str, *, positional: str | None = None) -> argparse.ArgumentParser:
+    """One ``ACTION`` subcommand with ``--catalog`` (and a positional, e.g. ``id``)."""
+    q = sub.add_parser(name, help=help_text)
+    if positional:
+        q.add_argument(positional)
+    _catalog_arg(q)
+    return q
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
-    ls = sub.add_parser("list", help="trials, newest first")
-    _catalog_arg(ls)
+    ls = action(sub, "list", "trials, newest first")
     ls.add_argument("--json", action="store_true", help="a JSON list of objects instead of a table")
-    for q in (ls, ex := sub.add_parser("export", help="all (filtered) trials as CSV or Parquet, one row per trial")):
+    for q in (ls, ex := action(sub, "export", "all (filtered) trials as CSV or Parquet, one row per trial")):
         q.add_argument("--subject", default=None, help="subject id or code")
         q.add_argument("--session", type=int, default=None)
         q.add_argument("--date", default=None, help="YYYY-MM-DD")
         q.add_argument("--controller", choices=("mip", "sac"), default=None)
         q.add_argument("--status", choices=("running", "done", "interrupted"), default=None)
         q.add_argument("--sort", default="started", help="started, duration, rmse, tau_h_rms, tau_h_peak, id, controller, status")
-    _catalog_arg(ex)
     ex.add_argument("--format", choices=("csv", "parquet"), default="csv")
     ex.add_argument("--out", default=None, metavar="PATH", help="output file (CSV: default stdout; Parquet: required)")
-    sh = sub.add_parser("show", help="one trial: row, files, gain changes, events (JSON)")
-    sh.add_argument("id")
-    _catalog_arg(sh)
-    rp = sub.add_parser("report", help="a PNG and HTML report of one trial")
-    rp.add_argument("id")
-    _catalog_arg(rp)
+    action(sub, "show", "one trial: row, files, gain changes, events (JSON)", positional="id")
+    rp = action(sub, "report", "a PNG and HTML report of one trial", positional="id")
     rp.add_argument("--out", default=None, metavar="STEM", help="output path without suffix (default: ./<ID>.report)")
     rp.add_argument("--format", choices=("html", "png", "both"), default="both")
 

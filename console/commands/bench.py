@@ -15,7 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", action="store_true", help="benchmark the live console (engine process + console + headless browser)")
     p.add_argument("--can", action="store_true", help="benchmark the CAN round trip (virtual bus and loopback transport)")
     p.add_argument("--duration", type=float, default=60.0, help="--live: seconds to run (default 60)")
-    p.add_argument("--catalog", action="store_true", help="--live: run twice, without and with the trial catalogue filing the trial and every gain change (before/after in one run)")
+    p.add_argument("--catalog", action="store_true", help="--live: four runs, without / with / with / without the trial catalogue filing the trial and every gain change (before/after in one run)")
     p.add_argument("--repeat", type=int, default=5, help="offline: repetitions of each timing (default 5)")
 
 
@@ -96,9 +96,15 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, "catalog", False):
             from types import SimpleNamespace
 
-            for key, on in (("live_without_catalog", False), ("live_with_catalog", True)):
-                doc[key] = run_live(SimpleNamespace(**{**vars(args), "catalog": on}))
-                print(("with" if on else "without") + " the trial catalogue:\n" + format_live(doc[key]))
+            runs: dict[str, list] = {"live_without_catalog": [], "live_with_catalog": []}
+            for on in (False, True, True, False):  # A B B A: a drift of the host's load hits both alike
+                key = "live_with_catalog" if on else "live_without_catalog"
+                runs[key].append(run_live(SimpleNamespace(**{**vars(args), "catalog": on})))
+                print(("with" if on else "without") + " the trial catalogue:\n" + format_live(runs[key][-1]), flush=True)
+            doc.update(runs)
+            for key, rs in runs.items():
+                p99 = [r["period_error_us"]["p99"] for r in rs]
+                print(f"{key}: period error p99 {', '.join(f'{v:.0f}' for v in p99)} µs (mean {sum(p99) / len(p99):.0f})")
         else:
             doc["live"] = run_live(args)
             print(format_live(doc["live"]))
