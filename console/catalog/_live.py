@@ -156,7 +156,7 @@ class CatalogLink:
         self._thread.start()
         return self
 
-    def close(self, timeout: float = 10.0) -> None:
+    def close(self, timeout: float = 60.0) -> None:
         self.runtime.unsubscribe(self._on_event)
         self.sync(timeout)
         self._q.put(None)

@@ -65,7 +65,12 @@ def _as_2d(col, width: int) -> np.ndarray:
 
 
 def _seconds(col) -> np.ndarray:
-    return np.asarray(col.cast("int64").to_numpy(zero_copy_only=False), dtype=float) * 1e-9
+    ns = np.asarray(col.to_numpy(zero_copy_only=False))
+    return (ns.astype("timedelta64[ns]").view(np.int64) if ns.dtype.kind == "m" else ns.astype(np.int64)) * 1e-9
+
+
+_CONTENT = ["+ /angles/**", "+ /torques/**", "+ /state/**", "+ /hip/**", "+ /knee/**", "+ /gait/**", "+ /gains/**", "+ /log/**", "+ /predictor/**"]
+"""What the catalogue reads (the 3D legs, a third of a recording's chunks, are left in the file)."""
 
 
 def read_trial(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> TrialData:
@@ -91,9 +96,9 @@ def read_trial(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> TrialD
             salvaged.append((readable, cut))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "no footer" on a file whose writer was killed
-            for ch in RrdReader(str(readable)).stream():
-                if ch.is_static:
-                    continue
+            # filtered and compacted on rerun's side: a few hundred chunks instead of one per recorder flush
+            store = RrdReader(str(readable)).stream().filter(content=_CONTENT, is_static=False).collect()
+            for ch in store.stream():
                 ent = ch.entity_path
                 rb = ch.to_record_batch()
                 names = rb.schema.names
