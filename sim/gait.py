@@ -315,11 +315,11 @@ class GaitPilot:
         return s.phi0 + 0.5 * (s.w0 + s.w1) * r + s.w1 * (dt - r)
 
     # -- trajectory ------------------------------------------------------------------
-    def sample(self, t: float) -> tuple[float, float, float, float]:
-        """(hip, knee, d hip/dt, d knee/dt) at time t (rad, rad/s)."""
+    def sample(self, t: float, shift: float = 0.0) -> tuple[float, float, float, float]:
+        """(hip, knee, d hip/dt, d knee/dt) at time t (rad, rad/s); ``shift``: a phase offset (rad, the other leg's pi)."""
         s = self._seg(t)
         dt = t - s.t0
-        phi = self._phase_in(s, t)
+        phi = self._phase_in(s, t) + shift
         if s.ramp > 0.0 and 0.0 <= dt < s.ramp:
             u = dt / s.ramp
             w = s.w0 + (s.w1 - s.w0) * u

@@ -1,18 +1,26 @@
-"""SimPlant: the leg of eq. 8, its pilot (eq. 13) and a sensor model, behind the Plant interface."""
+"""SimPlant: any simulated leg (eq. 8, eq. 9, chains of them), its pilot (eq. 13) and a sensor model, behind the Plant interface.
+
+One plant for every leg: the dynamics object (:mod:`sim.dynamics`) steps the
+state, the plant does the rest -- time, zero-order hold, saturation, the pilot
+coupling, the sensors, the delay line, gait events, the ground truth.  A 1-DOF
+leg reports floats; a leg of N > 1 joints reports arrays of shape (N,), in
+joint order.
+"""
 
 from __future__ import annotations
 
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from backend.params import ParameterError, Validated, param
 from backend.types import Command, PlantState
 
-from .leg import LegParams, rk4_step
-from .pilots import MultiPilot, SinePilot
+from . import dynamics as _dyn
+from .leg import LegParams
 
 __all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing", "delayed"]
 
@@ -49,44 +57,69 @@ class SensorParams(Validated):
 
 @dataclass(slots=True)
 class TrueState:
-    """Ground truth of the last read (for metrics; a rig has no such thing)."""
+    """Ground truth of the last read (for metrics; a rig has no such thing).  Joint order; floats for N = 1."""
 
     t: float
-    theta: float
-    dtheta: float
-    theta_h: float
-    dtheta_h: float
-    tau_h: float
+    theta: Any
+    dtheta: Any
+    theta_h: Any
+    dtheta_h: Any
+    tau_h: Any
+    stance: bool = False
+
+
+def _dynamics_for(leg):
+    """The dynamics of a parameter set: LegParams -> eq. 8, TwoLinkParams -> the two-link chain."""
+    from backend.control.two_link_model import TwoLinkParams
+
+    if isinstance(leg, TwoLinkParams):
+        return _dyn.TWO_LINK
+    return _dyn.ONE_DOF
 
 
 class SimPlant:
-    """The simulated 1-DOF leg with its pilot.
+    """A simulated leg with its pilot, behind the Plant interface.
 
-    ``read(t, dt)`` integrates eq. 8 from the plant's time to ``t`` with the last
-    written torque held (zero-order hold) in ``substeps`` RK4 steps per tick, then
-    returns what the sensors report.  The exoskeleton starts strapped to the
-    pilot: theta(0) = theta_h(0), dtheta(0) = dtheta_h(0).
+    ``read(t, dt)`` integrates from the plant's time to ``t`` with the last
+    written torque held (zero-order hold) in ``substeps`` RK4 steps per tick,
+    then returns what the sensors report.  The exoskeleton starts strapped to
+    the pilot.  States and torques at the interface are in joint coordinates.
 
     Args:
-        pilot: a pilot trajectory (sim.pilots).
-        leg: physical parameters (default: the paper's aluminium bar).
+        pilot: the pilot (sim.pilots for the 1-DOF leg, sim.gait / sim.bilateral
+            for walking legs); default: the dynamics' own.
+        leg: physical parameters (default: the paper's aluminium bar, or
+            ``TwoLinkParams()`` for a chain dynamics).
         sensors: sensor model (default: ideal).
         dt: control period (s).
         substeps: RK4 steps per control period.
+        dynamics: a :mod:`sim.dynamics` object (default: from the type of ``leg``).
     """
 
     def __init__(
         self,
-        pilot: SinePilot | MultiPilot | None = None,
-        leg: LegParams | None = None,
+        pilot=None,
+        leg=None,
         sensors: SensorParams | None = None,
         *,
         dt: float = 1e-3,
         substeps: int = 1,
+        dynamics=None,
     ) -> None:
-        check_timing("SimPlant", dt, substeps)
-        self.pilot = pilot if pilot is not None else SinePilot()
-        self.leg = leg if leg is not None else LegParams()
+        check_timing(type(self).__name__ if dynamics is None or dynamics.n == 1 else "SimPlant", dt, substeps)
+        if dynamics is None:
+            dynamics = _dynamics_for(leg)
+        if leg is None:
+            if dynamics.n == 1:
+                leg = LegParams()
+            else:
+                from backend.control.two_link_model import TwoLinkParams
+
+                leg = TwoLinkParams()
+        self.dynamics = dynamics
+        self.n_joints = dynamics.n
+        self.pilot = pilot if pilot is not None else dynamics.default_pilot()
+        self.leg = leg
         self.sensors = sensors if sensors is not None else SensorParams()
         self.dt = float(dt)
         self.substeps = substeps
@@ -95,59 +128,101 @@ class SimPlant:
 
     # -- Plant interface -------------------------------------------------
     def start(self) -> None:
-        th, dth = self.pilot(0.0)
+        dyn = self.dynamics
         self._t = 0.0
-        self._theta, self._dtheta = th, dth
-        self._tau = 0.0
+        self._q, self._dq = dyn.initial(self.pilot)
+        n = self.n_joints
+        self._tau = 0.0 if n == 1 else dyn.model_tau((0.0,) * n)
         self._cycle = 0
+        self._first = True
+        self._stance = False
         self._rng = np.random.default_rng(self.sensors.seed)
         self._delay: deque[PlantState] = deque()
         self.saturated_ticks = 0
-        self.truth = TrueState(0.0, th, dth, th, dth, 0.0)
+        xh, vh = dyn.pilot_at(self.pilot, 0.0, None)
+        if n == 1:
+            self.truth = TrueState(0.0, xh, vh, xh, vh, 0.0)
+        else:
+            self.truth = TrueState(0.0, np.array(xh), np.array(vh), np.array(xh), np.array(vh), np.zeros(n))
         s = self.sensors
         self._pilot_end = [0.0, 0.0]
         self._ideal = not (s.encoder_counts or s.velocity_noise or s.torque_noise or s.delay_ticks)
 
     def read(self, t: float, dt: float) -> PlantState:
+        end = None
         if t > self._t:
             n = max(1, round((t - self._t) / self.dt)) * self.substeps
             h = (t - self._t) / n
-            x, v, tt = self._theta, self._dtheta, self._t
+            q, dq, t0 = self._q, self._dq, self._t
+            step, leg, tau, pilot = self.dynamics.step, self.leg, self._tau, self.pilot
             end = self._pilot_end
             for i in range(n):
-                x, v = rk4_step(self.leg, tt, x, v, self._tau, h, self.pilot, end)
-                tt = self._t + (i + 1) * h
-            self._theta, self._dtheta, self._t = x, v, t
-            return self._measure(end[0], end[1])
-        return self._measure(*self.pilot(self._t))
+                q, dq = step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
+            self._q, self._dq, self._t = q, dq, t
+        xh, vh = self.dynamics.pilot_at(self.pilot, self._t, end)
+        return self._measure(xh, vh)
 
     def write(self, cmd: Command) -> None:
-        tau = float(cmd.tau) if cmd.enable else 0.0
         lim = self.sensors.torque_limit
-        if lim > 0.0 and abs(tau) > lim:
-            tau = math.copysign(lim, tau)
+        if self.n_joints == 1:
+            tau = float(cmd.tau) if cmd.enable else 0.0
+            if lim > 0.0 and abs(tau) > lim:
+                tau = math.copysign(lim, tau)
+                self.saturated_ticks += 1
+            self._tau = tau
+            return
+        n = self.n_joints
+        if not cmd.enable:
+            self._tau = self.dynamics.model_tau((0.0,) * n)
+            return
+        tau = cmd.tau
+        taus = (float(tau),) * n if isinstance(tau, (int, float)) else tuple(np.asarray(tau, dtype=float).tolist())
+        if lim > 0.0 and any(abs(x) > lim for x in taus):
+            taus = tuple(min(lim, max(-lim, x)) for x in taus)
             self.saturated_ticks += 1
-        self._tau = tau
+        self._tau = self.dynamics.model_tau(taus)
 
     def stop(self) -> None:
-        self._tau = 0.0
+        self._tau = 0.0 if self.n_joints == 1 else self.dynamics.model_tau((0.0,) * self.n_joints)
+
+    # -- gait events: reported here and only here -------------------------
+    def _gait(self, t: float) -> tuple[int, bool]:
+        """(gait_event, stance) at ``t``: THE place a plant reports gait events.
+
+        A walking pilot (``contact``) raises the event on the tick its foot
+        touches down (swing -> stance) and on the first tick; a rhythmic pilot
+        on its own phase crossing a multiple of 2 pi (the plantar sensor of the
+        1-DOF rig).  A gait-event sensor model (delay, jitter, missed or
+        spurious events) wraps this one call.
+        """
+        pilot = self.pilot
+        contact = getattr(pilot, "contact", None)
+        if contact is not None:
+            stance = contact(t)
+            event = 1 if (self._first or (stance and not self._stance)) else 0
+            self._first = False
+            self._stance = stance
+            return event, stance
+        cycle = math.floor(pilot.phase(t) / (2.0 * math.pi) + 1e-9)
+        event = 1 if (t == 0.0 or cycle > self._cycle) else 0
+        if cycle > self._cycle:
+            self._cycle = cycle
+        return event, False
 
     # -- sensors ---------------------------------------------------------
-    def _measure(self, xh: float, vh: float) -> PlantState:
+    def _measure(self, xh, vh) -> PlantState:
         """What the sensors report, given the pilot's sample (theta_h, dtheta_h) at the plant's time."""
-        t, x, v = self._t, self._theta, self._dtheta
+        if self.n_joints != 1:
+            return self._measure_joints(xh, vh)
+        t, x, v = self._t, self._q, self._dq
         leg = self.leg
         tau_h = leg.k_c * (xh - x) + leg.k_b * (vh - v)
         tr = self.truth
         tr.t, tr.theta, tr.dtheta, tr.theta_h, tr.dtheta_h, tr.tau_h = t, x, v, xh, vh, tau_h
-        # gait events: the pilot's own phase crossing a multiple of 2 pi (plantar sensor)
-        cycle = math.floor(self.pilot.phase(t) / (2.0 * math.pi) + 1e-9)
-        event = 1 if (t == 0.0 or cycle > self._cycle) else 0
-        if cycle > self._cycle:
-            self._cycle = cycle
+        event, stance = self._gait(t)
         s = self.sensors
         if self._ideal:
-            return PlantState(t, x, v, xh, vh, tau_h, event)
+            return PlantState(t, x, v, xh, vh, tau_h, event, stance)
         if s.encoder_counts:
             q = 2.0 * math.pi / s.encoder_counts
             x = round(x / q) * q
@@ -155,7 +230,34 @@ class SimPlant:
             v = v + s.velocity_noise * float(self._rng.standard_normal())
         if s.torque_noise:
             tau_h = tau_h + s.torque_noise * float(self._rng.standard_normal())
-        return delayed(self._delay, PlantState(t=t, theta=x, dtheta=v, theta_h=xh, dtheta_h=vh, tau_h=tau_h, gait_event=event), s.delay_ticks)
+        return delayed(self._delay, PlantState(t=t, theta=x, dtheta=v, theta_h=xh, dtheta_h=vh, tau_h=tau_h, gait_event=event, stance=stance), s.delay_ticks)
+
+    def _measure_joints(self, xh: tuple, vh: tuple) -> PlantState:
+        t = self._t
+        xs, vs = self.dynamics.joint(self._q, self._dq)
+        kc, kb = self.leg.k_c, self.leg.k_b
+        x, v = np.array(xs), np.array(vs)
+        xh_a, vh_a = np.array(xh), np.array(vh)
+        tau_h = np.array([kc * (a - b) + kb * (c - d) for a, b, c, d in zip(xh, xs, vh, vs)])
+        event, stance = self._gait(t)
+        tr = self.truth
+        tr.t, tr.theta, tr.dtheta, tr.theta_h, tr.dtheta_h, tr.tau_h, tr.stance = t, x, v, xh_a, vh_a, tau_h, stance
+        s = self.sensors
+        n = self.n_joints
+        xm, vm, taum = x, v, tau_h
+        if s.encoder_counts:
+            qz = 2.0 * math.pi / s.encoder_counts
+            xm = np.round(x / qz) * qz
+        if s.velocity_noise:
+            vm = v + s.velocity_noise * self._rng.standard_normal(n)
+        if s.torque_noise:
+            taum = tau_h + s.torque_noise * self._rng.standard_normal(n)
+        state = PlantState(t=t, theta=xm, dtheta=vm, theta_h=xh_a, dtheta_h=vh_a, tau_h=taum, gait_event=event, stance=stance)
+        return delayed(self._delay, state, s.delay_ticks)
+
+    def energy(self) -> float:
+        """Mechanical energy of the exoskeleton leg now (J)."""
+        return self.dynamics.energy(self.leg, self._q, self._dq)
 
     def describe(self) -> dict:
         return {
@@ -165,4 +267,5 @@ class SimPlant:
             "dt": self.dt,
             "substeps": self.substeps,
             "integrator": "RK4, torque held over the control period",
+            **({"coordinates": self.dynamics.coordinates} if self.n_joints > 1 else {}),
         }

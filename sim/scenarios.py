@@ -1,87 +1,54 @@
-"""The paper's experiments as data, and the composition of an offline trial.
+"""The paper's experiments as data, and the composition of an offline trial, for any leg of the registry.
 
 ``build_engine`` wires a SimPlant (or any plant), a predictor and a controller
-into an :class:`~backend.engine.Engine`; ``run_trial`` runs it in lockstep into a
-:class:`TickLog`; ``metrics`` computes the figures of Table 1.
+into an :class:`~backend.engine.Engine` from the leg's description
+(:mod:`sim.legs`); ``run_trial`` runs it in lockstep into a
+:class:`~sim.log.TrialLog`; ``metrics`` (:mod:`sim.metrics`) computes the
+figures of Table 1 (or, per joint, of Table 2).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from backend.control import AccelParams, DmpParams, DmpPredictor, LegModel, MipController, PredictorParams
+from backend.control import (
+    AccelParams,
+    DmpParams,
+    DmpPredictor,
+    LegModel,
+    MipController,
+    PredictorParams,
+)
 from backend.engine import Engine
 from backend.gains import Gains, GainStore
 from backend.params import ParameterError
 from backend.plant import Plant
 from backend.safety import Safety, SafetyLimits
-from backend.types import SAMPLE_FIELDS, Command, PlantState, Prediction
 
 from .leg import LegParams
-from .pilots import MultiPilot, SinePilot, make_pilot
+from .legs import LEGS, leg_spec
+from .log import TrialLog
+from .metrics import metrics
+from .pilots import MultiPilot
 from .plant import SensorParams, SimPlant
 
 __all__ = ["build_engine", "parse_overrides", "OVERRIDABLE", "TickLog", "run_trial", "metrics", "Condition", "TABLE1", "PAPER_TABLE1"]
 
-_COL = {name: i for i, name in enumerate(SAMPLE_FIELDS)}
-
-
-class TickLog:
-    """Per-tick columns of SAMPLE_FIELDS in preallocated arrays (an Engine sink).
-
-    With a simulated plant the angles and the interaction torque are its ground
-    truth (``plant.truth``); otherwise what the plant reported.
-    """
-
-    def __init__(self, capacity: int, plant: Plant | None = None) -> None:
-        self.capacity = capacity
-        self._rows: list[tuple] = []  # appending a tuple is ~4x cheaper than 15 numpy stores
-        self._data: np.ndarray | None = None
-        self._truth_of = plant if hasattr(plant, "truth") else None
-
-    @property
-    def n(self) -> int:
-        return len(self._rows)
-
-    def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
-        rows = self._rows
-        if len(rows) >= self.capacity:
-            return
-        tr = self._truth_of.truth if self._truth_of is not None else state
-        rows.append(
-            (
-                state.t, tr.theta_h, tr.dtheta_h, tr.theta, tr.dtheta, pred.theta_hat, pred.dtheta_hat,
-                tr.tau_h, cmd.tau_hat_h, cmd.tau_c, cmd.tau, pred.phi, pred.authority, state.gait_event, fault,
-            )
-        )
-        self._data = None
-
-    @property
-    def data(self) -> np.ndarray:
-        """(len(SAMPLE_FIELDS), n) array of the ticks so far."""
-        if self._data is None or self._data.shape[1] != len(self._rows):
-            self._data = np.array(self._rows, dtype=float).reshape(-1, len(SAMPLE_FIELDS)).T
-        return self._data
-
-    def column(self, name: str) -> np.ndarray:
-        return self.data[_COL[name]]
-
-    def columns(self) -> dict[str, np.ndarray]:
-        return {k: self.column(k) for k in SAMPLE_FIELDS}
+TickLog = TrialLog
+"""The trial log of the 1-DOF leg is the one :class:`sim.log.TrialLog` (columns ``SAMPLE_FIELDS``)."""
 
 
 def build_engine(
     *,
     controller: str = "mip",
-    predictor: str | PredictorParams = "ilc",
+    predictor: str | PredictorParams | tuple = "ilc",
     accel: str | AccelParams = "measured",
-    pilot: str | SinePilot | MultiPilot = "sine",
-    model_error: float = 0.0,
-    leg: LegParams | None = None,
+    pilot=None,
+    model_error: float | None = None,
+    leg=None,
     sensors: SensorParams | None = None,
     gains: Gains | GainStore | None = None,
     limits: SafetyLimits | None = None,
@@ -91,33 +58,101 @@ def build_engine(
     sink=None,
     learn_async=None,
     dmp: DmpParams | None = None,
+    speed: float = 1.0,
+    pretrain_speed: float | None = 1.0,
 ) -> Engine:
-    """An Engine for the 1-DOF leg.
+    """An Engine for any leg of the registry (:mod:`sim.legs`).
 
     Args:
         controller: "mip" or "sac".
-        predictor: "ilc" (default, anticipating) or "paper", or full PredictorParams.
+        predictor: "ilc" (default, anticipating) or "paper", or full PredictorParams
+            (N > 1 joints: one for all or one per joint).
         accel: "measured" (default) or "implicit" (simulation only), or AccelParams.
-        pilot: "sine", "multi" or a pilot object (for the simulated plant).
-        model_error: e in J_hat = (1 - e) J, B_hat = (1 - e) B.
-        leg: the true leg (default: the paper's aluminium bar); the controller's
-            model is derived from it with ``model_error``.
+        pilot: a pilot name the leg accepts ("sine", "multi"; "gait") or a pilot
+            object (for the simulated plant); default: the leg's first.
+        model_error: e in J_hat = (1 - e) J, B_hat = (1 - e) B (N joints: M_hat,
+            C_hat, B_hat; G stays the design model's, eq. 11); default: the leg's study's.
+        leg: a registry name ("1dof", "two-link", "bilateral") or the true leg's
+            parameters (LegParams: 1-DOF; TwoLinkParams: two-link); the
+            controller's model is derived from it with ``model_error``.
         sensors: sensor model of the simulated plant.
         plant: use this plant instead of building a SimPlant (a CAN rig);
             ``leg`` then only describes the controller's model.
         sink: per-tick telemetry consumer.
+        speed: walking speed of a default gait pilot (m/s).
+        pretrain_speed: walking legs: the DMPs are pretrained on the normal-walking
+            pattern at this speed (None: the lead's nominal sine).
     """
-    leg = leg if leg is not None else LegParams()
+    spec, params = _resolve_leg(leg)
+    e = spec.model_error if model_error is None else model_error
+    if not (isinstance(e, (int, float)) and 0.0 <= e < 1.0):
+        raise ParameterError("model_error", e, "in [0, 1)")
     if plant is None:
-        pilot_obj = make_pilot(pilot) if isinstance(pilot, str) else pilot
-        plant = SimPlant(pilot_obj, leg, sensors, dt=dt, substeps=substeps)
+        pilot_obj = spec.make_pilot(pilot, speed=speed) if pilot is None or isinstance(pilot, str) else pilot
+        plant = SimPlant(pilot_obj, params, sensors, dt=dt, substeps=substeps, dynamics=spec.dynamics)
     accel_p = AccelParams(source=accel) if isinstance(accel, str) else accel
-    pred_p = PredictorParams(mode=predictor) if isinstance(predictor, str) else predictor
-    model = LegModel.with_error(leg.J, leg.B, leg.mgl, model_error)
-    ctrl = MipController(model, mode=controller, accel=accel_p, dt=plant.dt, plant_J=leg.J, plant_B=leg.B)
-    pred = DmpPredictor(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
-    safety = Safety(limits)
-    return Engine(plant, ctrl, pred, gains=gains, safety=safety, sink=sink)
+    if spec.chains == 0:
+        pred_p = PredictorParams(mode=predictor) if isinstance(predictor, str) else predictor
+        model = LegModel.with_error(params.J, params.B, params.mgl, e)
+        ctrl = MipController(model, mode=controller, accel=accel_p, dt=plant.dt, plant_J=params.J, plant_B=params.B)
+        pred = DmpPredictor(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
+    else:
+        ctrl, pred = _compose_joints(spec, params, plant, controller=controller, predictor=predictor, accel=accel_p, model_error=e, dmp=dmp, learn_async=learn_async, pretrain_speed=pretrain_speed)
+    return Engine(plant, ctrl, pred, gains=gains, safety=Safety(limits), sink=sink)
+
+
+def _resolve_leg(leg):
+    """(LegSpec, plant parameters) of ``leg``: a registry name, a parameter set, or None (the 1-DOF leg)."""
+    from backend.control.two_link_model import TwoLinkParams
+
+    if leg is None:
+        leg = "1dof"
+    if isinstance(leg, str):
+        spec = leg_spec(leg)
+        return spec, spec.default_params()
+    if isinstance(leg, TwoLinkParams):
+        return leg_spec("two-link"), leg
+    if isinstance(leg, LegParams):
+        return leg_spec("1dof"), leg
+    raise ParameterError("leg", leg, "a leg name (" + ", ".join(LEGS) + "), LegParams or TwoLinkParams")
+
+
+def _compose_joints(spec, leg, plant, *, controller, predictor, accel, model_error, dmp, learn_async, pretrain_speed):
+    """Eq. 11-12 per joint: the N-joint controller and N DMPs on one shared phase, pretrained on normal walking."""
+    from backend.control.joints import ChainModel, JointController, JointPredictor
+
+    from .gait import GaitParams, pattern_for_speed, stride_period
+    from .two_link import two_link_dmp_params, two_link_predictor_params
+
+    def chained(p):
+        return p if spec.chains == 1 else ChainModel(p, spec.chains)
+
+    model = leg.scaled(1.0 - model_error) if model_error > 0 else leg
+    ctrl = JointController(chained(model), mode=controller, accel=accel, gravity_model=chained(leg), plant=chained(leg), dt=plant.dt)
+    pp = two_link_predictor_params(mode=predictor) if isinstance(predictor, str) else predictor
+    if dmp is None:
+        dmp = two_link_dmp_params(features="paper" if getattr(pp, "mode", None) == "paper" else "zu")
+    pretrain = None
+    if pretrain_speed is not None:
+        gp = getattr(plant, "pilot", None)
+        gparams = getattr(gp, "params", None) if hasattr(gp, "heel_strike_phase") else None
+        gparams = gparams if isinstance(gparams, GaitParams) else GaitParams()
+        hip, knee = pattern_for_speed(pretrain_speed, gparams.leg_length, gparams.g)
+        # the data's 0 % is the marker-based contact; the pilot's phase 0 is the detected heel strike
+        shift = gp.heel_strike_phase if hasattr(gp, "heel_strike_phase") else 0.0
+        offsets = [c.shift for c in gp.chains] if hasattr(gp, "chains") else [0.0] * spec.chains
+        M = hip.size
+        k = np.fft.rfftfreq(M, 1.0 / M)
+        rows = []
+        for off in offsets:
+            rot = np.exp(1j * k * (shift + off)) if off else np.exp(1j * k * shift)
+            rows += [np.fft.irfft(np.fft.rfft(y) * rot, M) for y in (hip, knee)]
+        pretrain = (np.stack(rows), stride_period(pretrain_speed, gparams.leg_length, gparams.g))
+    pred = JointPredictor(pp, dmp=dmp, dt=plant.dt, pretrain=pretrain, n_joints=spec.n_joints)
+    if learn_async is not None:
+        for j in pred.joints:  # per-joint learning off the control thread
+            j.learn_async = learn_async
+    return ctrl, pred
 
 
 OVERRIDABLE = {
@@ -174,9 +209,9 @@ def parse_overrides(items: list[str], base: dict | None = None) -> dict:
 
 
 def run_trial(engine: Engine, duration: float, progress: Callable[[int], None] | None = None, *, log_type=None):
-    """Run ``engine`` offline for ``duration`` seconds into a TickLog (or ``log_type(capacity, plant)``)."""
+    """Run ``engine`` offline for ``duration`` seconds into a :class:`sim.log.TrialLog` (or ``log_type(capacity, plant)``)."""
     n = int(round(duration / engine.dt)) + 1
-    log = (log_type or TickLog)(n, engine.plant)
+    log = (log_type or TrialLog)(n, engine.plant)
     user_sink = engine.sink
     if user_sink is None:
         engine.sink = log
@@ -193,62 +228,6 @@ def run_trial(engine: Engine, duration: float, progress: Callable[[int], None] |
         engine.stop()
         engine.sink = user_sink
     return log
-
-
-def _stats(e: np.ndarray, theta_h: np.ndarray, tau_h: np.ndarray) -> dict[str, float]:
-    mse = float(np.mean(e * e))
-    var = float(np.var(theta_h))
-    return {
-        "rmse": math.sqrt(mse),
-        "mae": float(np.mean(np.abs(e))),
-        "mse": mse,
-        "nmse": mse / var if var > 0 else math.nan,
-        "tau_h_rms": float(np.sqrt(np.mean(tau_h * tau_h))),
-        "tau_h_peak": float(np.max(np.abs(tau_h))),
-    }
-
-
-def metrics(log: TickLog) -> dict:
-    """Table 1 figures of one run: whole run, steady state (last half of the cycles), per cycle.
-
-    Keys: rmse, mae, mse, nmse (= mse / var(theta_h)), tau_h_rms, tau_h_peak,
-    rmse_steady, tau_h_rms_steady, cycles (list of {rmse, tau_h_peak, start, end}).
-    """
-    th_h, th, tau_h = log.column("theta_h"), log.column("theta"), log.column("tau_h")
-    t = log.column("t")
-    e = th_h - th
-    out = _stats(e, th_h, tau_h)
-    starts = np.flatnonzero(log.column("gait_event") > 0)
-    bounds = list(starts) + [len(t)]
-    cycles = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        if b - a < 2:
-            continue
-        seg = e[a:b]
-        cycles.append(
-            {
-                "start": float(t[a]),
-                "end": float(t[b - 1]),
-                "rmse": float(np.sqrt(np.mean(seg * seg))),
-                "tau_h_peak": float(np.max(np.abs(tau_h[a:b]))),
-                "tau_h_rms": float(np.sqrt(np.mean(tau_h[a:b] ** 2))),
-            }
-        )
-    # a trailing fragment shorter than half a cycle is not a gait cycle
-    if len(cycles) > 1 and (cycles[-1]["end"] - cycles[-1]["start"]) < 0.5 * (cycles[-2]["end"] - cycles[-2]["start"]):
-        cycles.pop()
-    out["cycles"] = cycles
-    half = len(cycles) // 2
-    if cycles:
-        a = np.searchsorted(t, cycles[half]["start"])
-        b = np.searchsorted(t, cycles[-1]["end"], side="right")
-        seg = e[a:b]
-        out["rmse_steady"] = float(np.sqrt(np.mean(seg * seg)))
-        out["tau_h_rms_steady"] = float(np.sqrt(np.mean(tau_h[a:b] ** 2)))
-    else:
-        out["rmse_steady"] = out["rmse"]
-        out["tau_h_rms_steady"] = out["tau_h_rms"]
-    return out
 
 
 @dataclass(frozen=True)
