@@ -207,7 +207,9 @@ def trial_metrics(data: TrialData) -> dict:
 
 
 class _Masked:
-    """The ``column`` face over the rows where ``mask`` is true."""
+    """One joint's ``column`` face (what :func:`sim.scenarios.metrics` reads) over the rows where ``mask`` is true."""
+
+    n_joints = 1
 
     def __init__(self, cols: dict[str, np.ndarray], mask: np.ndarray) -> None:
         self.cols, self.mask = cols, mask
