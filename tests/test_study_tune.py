@@ -96,6 +96,12 @@ def test_constraints_must_hold_on_every_condition(client2, brute, tmp_path):
     assert res.best is None and res.preset is None and not (tmp_path / "b" / "best_gains.toml").exists()
 
 
+def test_candidates_that_cannot_run_use_up_the_budget_and_give_no_preset(client2, tmp_path):
+    spec = parse_spec(_doc({"gains.k_s": {"choices": [5000.0, 6000.0]}}, sampler="grid"))  # above Gains.k_s's 2000
+    res = tune(spec, tmp_path, client=client2)
+    assert res.best is None and res.completed == 0 and res.preset is None
+
+
 def test_tune_resumes_from_its_sqlite_storage(client2, tmp_path):
     params = {"gains.learn_gain": {"low": 0.1, "high": 4.0}}
     first = tune(parse_spec(_doc(params, sampler="random", n_trials=2)), tmp_path, client=client2)

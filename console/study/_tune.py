@@ -212,8 +212,9 @@ def tune(
         bad = [b for b in base if b["error"] is not None]
         if bad:
             raise ParameterError("SAC baseline", bad[0]["error"], "conditions that run (check [study]/[grid])")
+        failed = 0  # trials of this run whose points did not all run: they use up the budget too
         while True:
-            done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+            done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))) + failed
             if done >= n_trials:
                 break
             batch = [study.ask(dists) for _ in range(min(parallel, n_trials - done))]
@@ -235,8 +236,10 @@ def tune(
                 study.tell(trial, obj if math.isfinite(obj) else None, state=TrialState.COMPLETE if math.isfinite(obj) else TrialState.FAIL)
                 say(f"trial {trial.number}: {ts.objective} {obj:.4g}, {'feasible' if all(c <= 0 for c in cons) else 'infeasible'} {dict(trial.params)}")
                 if math.isfinite(obj):
-                    trial_rows = {trial.number: (rows, pts)}
-                    _keep_evidence(out, trial_rows)
+                    _keep_evidence(out, {trial.number: (rows, pts)})
+                else:
+                    failed += 1
+                    say(f"trial {trial.number} failed: {next(r['error'] for r in rows if r['error'])}")
     from ._tune_out import write_outputs
 
     best, feasible, preset = write_outputs(spec, ts, study, base, base_points, out)
