@@ -39,6 +39,8 @@ FAULT_CODES = {
     "can_send_error": 17,
     "can_torque_range": 18,
     "can_no_rig": 19,
+    "can_reject_rate": 20,
+    "can_session": 21,
 }
 
 

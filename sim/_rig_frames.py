@@ -7,13 +7,10 @@ import time
 
 import can
 
-from backend.can_rig._plant import HOST_STATE
+from backend.can_rig import HOST_STATE, RIG_FAULT, SESSION_REQUEST_ID, SESSION_RESPONSE_ID
 from backend.types import STATUS_ESTOP
 
 __all__ = ["RigFrames", "RIG_FAULT"]
-
-# RigHeartbeat.FaultCode
-RIG_FAULT = {"none": 0, "command_timeout": 1, "host_heartbeat_lost": 2, "estop": 3, "invalid_command": 4}
 
 
 class RigFrames:
@@ -69,7 +66,7 @@ class RigFrames:
             st, code = HOST_STATE["fault"], self._rig_fault or RIG_FAULT["estop"]
         else:
             st, code = (HOST_STATE["running"] if self._cmd[1] else HOST_STATE["ready"]), 0
-        self._emit("RigHeartbeat", {"State": st, "FaultCode": code})
+        self._emit("RigHeartbeat", {"State": st, "FaultCode": code, **self._rej_fields()})
 
     def _send_estop(self) -> None:
         self._emit("EStop", {"EStopActive": int(self._estop), "Source": self._estop_source or 1})
@@ -95,12 +92,17 @@ class RigFrames:
         data = self.codec.encode(name, values, alive, sna_if_invalid=True)
         f = faults.get("corrupt")
         if f is not None and f.active(step) and name in f.messages:
-            data[-1] ^= 0xA5
+            data[-1] ^= 0xA5  # the PDU's CRC: the MAC (taken after) is good, the checksum is not
+        fid = self._ids[name]
+        data = self._protect(fid, data)
+        if data is None:  # no session: the rig has no key to speak with
+            self.counters["unpaired"] += 1
+            return
         f = faults.get("delay")
         if f is not None and f.active(step) and name in f.messages and f.steps > 0:
-            self._delayed.append((step + f.steps, self._ids[name], data))
+            self._delayed.append((step + f.steps, fid, data))
             return
-        self._send_raw(self._ids[name], data)
+        self._send_raw(fid, data)
 
     def _send_garbage(self, n: int) -> None:
         rng = self._rng
@@ -118,9 +120,12 @@ class RigFrames:
                 good = self.codec.by_id[fid].length
                 dlc = rng.choice([d for d in range(9) if d != good])
                 data = bytearray(rng.getrandbits(8) for _ in range(dlc))
-            else:  # a rig ID, right length, random payload
+            elif r < 0.8:  # a rig ID, its classic length, random payload (not a secured frame)
                 fid = rng.choice(self._rig_ids)
                 data = bytearray(rng.getrandbits(8) for _ in range(self.codec.by_id[fid].length))
+            else:  # a rig ID, a secured frame's length, random payload (a forged MAC)
+                fid = rng.choice(self._rig_ids)
+                data = bytearray(rng.getrandbits(8) for _ in range(20))
             self.counters["garbage"] += 1
             self._send_raw(fid, data, extended=ext)
 
@@ -128,7 +133,7 @@ class RigFrames:
         bus = self._bus
         if bus is None:
             return
-        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=extended, timestamp=time.time())
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=extended, is_fd=len(data) > 8, timestamp=time.time())
         try:
             with self._send_lock:
                 bus.send(msg)
@@ -143,22 +148,49 @@ class RigFrames:
     def _handle(self, msg: can.Message) -> None:
         self.counters["rx_frames"] += 1
         fid = msg.arbitration_id
-        kind, spec, values, alive = self.codec.check(fid, msg.data, is_extended=msg.is_extended_id, is_error=msg.is_error_frame, is_remote=msg.is_remote_frame)
+        data = msg.data
+        if not (msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame):
+            if fid == SESSION_REQUEST_ID:
+                self._on_session_request(bytes(data))
+                return
+            if fid == SESSION_RESPONSE_ID:  # only this rig may send one: another rig (or a spoofer) on the bus
+                self._host_reject("unexpected_id", host_id=False)
+                return
+            if fid in self.codec.secured and fid not in self.codec.own_only:
+                data = self._verify_host(fid, data)
+                if data is None:
+                    return
+        kind, spec, values, alive = self.codec.check(fid, data, is_extended=msg.is_extended_id, is_error=msg.is_error_frame, is_remote=msg.is_remote_frame)
         if kind is not None:
-            self.counters["unknown_id" if kind == "unknown_id" else "rejected"] += 1
+            if kind == "unknown_id":
+                self.counters["unknown_id"] += 1
+            else:
+                self._host_reject(kind, host_id=fid not in self.codec.own_only)
             return
         name = spec.name
         if name == "HostHeartbeat" and int(values["State"]) == HOST_STATE["boot"]:
             self.counters["valid"] += 1
-            self._boot()
+            self._rej_times.clear()
+            self._boot()  # authenticated: it re-arms the drive
             self._alive.check(fid, alive)
             return
         kind, _ = self._alive.check(fid, alive)
         if kind is not None:
-            self.counters["rejected"] += 1
+            self._host_reject(kind)
             return
         self.counters["valid"] += 1
         with self._lock:
+            if name == "HostHeartbeat":
+                state = int(values["State"])
+                if state == HOST_STATE["reset"]:
+                    self.counters["resets"] += 1
+                    self._rig_fault = 0
+                    self._rej_times.clear()
+                    self._emit_heartbeat()  # the host ignores our fault state until this one
+                elif state == HOST_STATE["fault"]:
+                    self._latch("host_fault", f"the host reports fault code {int(values['FaultCode'])}")
+                elif state == HOST_STATE["stopped"]:
+                    self._secure, self._bound = None, False  # the session ends: a next host may pair
             if name == "TorqueCommand":
                 self.counters["commands"] += 1
                 self._cmd = (float(values["Torque_J0"]), bool(values["Enable"]), alive, self._step)

@@ -63,7 +63,7 @@ class _ClientBus(can.BusABC):
         if not self._binary:
             self._proto.send_msg(msg)
             return
-        flags = (1 if msg.is_extended_id else 0) | (2 if msg.is_remote_frame else 0) | (4 if msg.is_error_frame else 0)
+        flags = (1 if msg.is_extended_id else 0) | (2 if msg.is_remote_frame else 0) | (4 if msg.is_error_frame else 0) | (8 if msg.is_fd else 0)
         data = bytes(msg.data)
         frame = bytearray((0x82, 1 + _BIN.size + len(data), 1))
         frame += _BIN.pack(msg.timestamp, msg.arbitration_id, msg.dlc, flags)
@@ -117,8 +117,11 @@ class RemoteRigServer:
     the host's frames from the websocket, steps the simulation and writes the
     answering cycle back in a single ``sendall``.  That takes two thread
     hand-offs (and two message copies) out of every cycle, compared with
-    :class:`RemoteBridge`.  A second host replaces the first (a new session
-    starts with its Boot heartbeat anyway).
+    :class:`RemoteBridge`.  One host at a time: a second client that
+    connects while the first is connected is refused (a python-can-remote
+    ``error`` event, so its ``can.Bus(...)`` raises ``RemoteError`` with the
+    reason) and counted in :attr:`refused` and the emulator's
+    ``counters["refused_hosts"]``; the first host keeps the rig.
 
     Args:
         emulator: a RigEmulator built with ``interface=None``; it serves a host once both it is started and the host is connected.
@@ -133,6 +136,8 @@ class RemoteRigServer:
         from can_remote.websocket import WebSocket, get_accept_key
 
         self.emulator = emulator
+        self.refused = 0
+        """Clients refused because another host was connected."""
         self._closing = threading.Event()
         self._client_lock = threading.Lock()
         self._client: _ClientBus | None = None
@@ -153,12 +158,25 @@ class RemoteRigServer:
                 event = proto.recv(5.0)
                 if not isinstance(event, dict) or event.get("type") != "bus_request":
                     return
+                with outer._client_lock:
+                    old = outer._client
+                # a host that has just disconnected (a trial's stop) is let go first
+                if old is not None and not old.closed.wait(0.5):
+                    outer.refused += 1
+                    emu = outer.emulator
+                    emu.counters["refused_hosts"] += 1
+                    why = f"rig emulator busy: paired with another host ({old.channel_info.rsplit(' ', 1)[-1]}); {self.address_string()} refused"
+                    emu.events.append(why)
+                    try:
+                        proto.send("error", why)
+                        ws.close(1008, "rig busy")
+                    except OSError:
+                        pass
+                    return
                 proto.send("bus_response", {"channel_info": "mipexo rig emulator"})
                 bus = _ClientBus(ws, proto, f"mipexo rig emulator for {self.address_string()}")
                 with outer._client_lock:
-                    old, outer._client = outer._client, bus
-                if old is not None:
-                    old.kick("another host connected")  # its host sees the websocket close: can_bus_error
+                    outer._client = bus
                 outer.emulator.attach(bus)
                 try:
                     while not bus.closed.wait(0.2) and not outer._closing.is_set():

@@ -40,14 +40,15 @@ from typing import Any
 
 import can
 
-from backend.can_rig import AliveCheck, BusReader, Codec, load_dbc
+from backend.can_rig import AliveCheck, BusReader, Codec, load_dbc, load_pairing_key
 from backend.params import ParameterError, Validated, choice, param
 from backend.types import Command
 
 from ._rig_frames import RIG_FAULT, RigFrames
+from ._rig_session import RigSession, leg_identity
 from .plant import SimPlant
 
-__all__ = ["EmulatorConfig", "RigEmulator", "FAULTS", "RemoteBridge", "RIG_FAULT", "tune_process", "freeze_gc", "DEFAULT_RT_PRIORITY", "RemoteRigServer"]
+__all__ = ["EmulatorConfig", "RigEmulator", "FAULTS", "RemoteBridge", "RIG_FAULT", "tune_process", "freeze_gc", "DEFAULT_RT_PRIORITY", "RemoteRigServer", "leg_identity"]
 
 
 FAULTS = ("drop", "delay", "corrupt", "freeze", "silent", "garbage")
@@ -66,6 +67,10 @@ class EmulatorConfig(Validated):
     cmd_timeout_steps: int = param(20, lo=1, hi=1_000_000, doc="wall clock: no valid TorqueCommand for this many steps -> zero torque")
     host_timeout_steps: int = param(0, lo=0, hi=1_000_000, doc="wall clock: no HostHeartbeat for this many steps -> rig fault until the host boots again (0: off)")
     max_counter_delta: int = param(2, lo=1, hi=14, doc="largest accepted AliveCounter step of host frames")
+    host_timeout_s: float = param(0.0, lo=0.0, hi=60.0, unit="s", doc="command clock: no authenticated host frame for this long while the drive is enabled -> drive latched off (command_timeout; 0: off, as lockstep runs pause between ticks; mipexo rig-emulator uses 0.1)")
+    session_timeout_s: float = param(0.5, lo=0.0, hi=600.0, unit="s", doc="a host heard within this long keeps the rig: another host's SessionRequest is refused (busy)")
+    reject_limit: int = param(10, lo=0, hi=1_000_000, doc="this many rejected host frames within reject_window_s -> drive latched off (integrity; 0: off)")
+    reject_window_s: float = param(0.1, lo=1e-3, hi=60.0, unit="s", doc="window of reject_limit")
     stance_fraction: float = param(0.6, lo=0.05, hi=0.95, doc="part of a gait cycle the foot is on the ground")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="fault-injection random seed")
 
@@ -100,7 +105,7 @@ class _History:
             v.clear()
 
 
-class RigEmulator(RigFrames):
+class RigEmulator(RigFrames, RigSession):
     """The simulated leg and pilot as a CAN node.
 
     Args:
@@ -110,6 +115,9 @@ class RigEmulator(RigFrames):
             one is opened from ``interface``/``channel``.
         config: behaviour (clock, rates, watchdog); ``**options`` override fields.
         dbc_path: the DBC (default ``assets/can/mipexo.dbc``).
+        pairing_key: the pre-shared pairing key (bytes) or its key file (None:
+            the default key file, as :class:`~backend.can_rig.CanPlant`).
+        rig_id: the rig's name in the session (at most 8 ASCII characters).
     """
 
     def __init__(
@@ -122,6 +130,8 @@ class RigEmulator(RigFrames):
         config: EmulatorConfig | None = None,
         dbc_path: str | Path | None = None,
         bus_kwargs: dict[str, Any] | None = None,
+        pairing_key: bytes | str | Path | None = None,
+        rig_id: str = "emulator",
         **options: Any,
     ) -> None:
         base = config if config is not None else EmulatorConfig()
@@ -146,6 +156,8 @@ class RigEmulator(RigFrames):
         self.history = _History()
         self.counters: dict[str, int] = {}
         self._reset_counters()
+        self._rig_fault = 0
+        self._init_session(load_pairing_key(pairing_key), rig_id)
         self._reset_session()
 
     # -- lifecycle -------------------------------------------------------------
@@ -168,6 +180,7 @@ class RigEmulator(RigFrames):
         if self.config.clock == "wall":
             self._threads = [threading.Thread(target=self._clock_loop, name="rig-clock", daemon=True)]
             self._threads[0].start()
+        self._start_host_watch()
         return self
 
     def stop(self) -> None:
@@ -275,7 +288,7 @@ class RigEmulator(RigFrames):
         return self._step
 
     def _reset_counters(self) -> None:
-        self.counters = dict.fromkeys(("rx_frames", "valid", "rejected", "unknown_id", "commands", "boots", "tx_frames", "suppressed", "garbage", "bus_error"), 0)
+        self.counters = dict.fromkeys(("rx_frames", "valid", "rejected", "rej_auth", "rej_replay", "rej_malformed", "unknown_id", "commands", "boots", "resets", "sessions", "refused_hosts", "latches", "unpaired", "tx_frames", "suppressed", "garbage", "bus_error"), 0)
 
     def _reset_session(self) -> None:
         self._step = 0
@@ -315,6 +328,8 @@ class RigEmulator(RigFrames):
         if self._estop or self._rig_fault or not enable:
             return 0.0, False
         if self.config.clock == "wall" and self._step - at >= self.config.cmd_timeout_steps:
+            if self._bound:  # host frames stopped
+                self._latch("command_timeout", f"no valid TorqueCommand for {self._step - at} steps")
             return 0.0, False
         return tau, True
 
@@ -335,7 +350,7 @@ class RigEmulator(RigFrames):
         h.theta_h.append(tr.theta_h)
         c = self.config
         if c.clock == "wall" and c.host_timeout_steps and self._step - self._last_host_hb >= c.host_timeout_steps and not self._rig_fault:
-            self._rig_fault = RIG_FAULT["host_heartbeat_lost"]
+            self._latch("host_heartbeat_lost", f"no HostHeartbeat for {self._step - self._last_host_hb} steps")
         self._emit_cycle(state)
 
     def _clock_loop(self) -> None:

@@ -17,7 +17,7 @@ import can
 import numpy as np
 import pytest
 
-from backend.can_rig import REJECT_KINDS, CanConfig, CanPlant, Codec, frame_crc
+from backend.can_rig import REJECT_KINDS, RIG_FAULT, SECURED_LEN, CanConfig, CanPlant, Codec, frame_crc
 from backend.params import ParameterError
 from backend.plant import PlantFault, create_plant
 from backend.types import Command
@@ -159,7 +159,9 @@ def test_latched_until_reset_then_torque_resumes(channel):
             emu.clear()  # the rig recovers: the latch must hold
         if k == FAULT_AT + 60:
             assert eng.safety.fault is not None
+            assert emu._rig_fault == RIG_FAULT["host_fault"]  # the host's Fault heartbeat latched the rig's drive too
             eng.safety.reset()
+            eng.plant.reset_rig()  # the authenticated Reset re-arms the rig
         if k == FAULT_AT + 62:
             assert eng.safety.fault is None, eng.safety.fault_detail
 
@@ -344,7 +346,9 @@ def test_100k_malformed_frames_on_the_bus_are_all_counted(channel):
         deadline = time.time() + 60
         while plant.counters["rx_frames"] - base["rx_frames"] < 100_000 and time.time() < deadline:
             time.sleep(0.05)
-        got = {k: plant.counters[k] - base[k] for k in ("bad_dlc", "bad_checksum", "unknown_id")}
+        # protocol 2: a classic frame on a secured ID is rejected before its CRC is looked at
+        want = {"unauthenticated": want.get("bad_dlc", 0) + want.get("bad_checksum", 0), "unknown_id": want.get("unknown_id", 0)}
+        got = {k: plant.counters[k] - base[k] for k in ("unauthenticated", "unknown_id")}
         assert got == want
         assert plant.counters["rx_frames"] == plant.counters["valid"] + plant.rejected() + plant.counters["unknown_id"]
         assert plant._reader is not None and plant._reader.alive
@@ -356,8 +360,14 @@ def test_100k_malformed_frames_on_the_bus_are_all_counted(channel):
             except PlantFault as exc:
                 reasons.append(exc.reason.split(":")[0])
             plant.write(Command(tau=0.0, enable=False))
-        assert reasons and set(reasons) == {"can_integrity"}
-        plant.read(0.1, plant.dt)  # healthy again
+        # the host trips can_integrity; the rig latched its drive off too (malformed host-ID frames over its rate)
+        assert reasons and reasons[0] == "can_integrity" and set(reasons) <= {"can_integrity", "can_rig_fault"}
+        assert emu._rig_fault == RIG_FAULT["integrity"]
+        plant.reset_rig()  # the authenticated reset re-arms it
+        for k in range(110):  # past the sustained-rate window too
+            plant.read(0.1 + k * plant.dt, plant.dt)
+            plant.write(Command(tau=0.0, enable=False))
+        assert emu._rig_fault == 0 and not plant._in_fault  # healthy again
         plant.stop()
     finally:
         node.shutdown()
@@ -384,7 +394,8 @@ def test_can_traffic_is_logged_and_reads_back(channel, tmp_path, suffix):
     codec = Codec(node="HOST")
     js = [m for m in msgs if m.arbitration_id == 0x100]
     assert len(js) >= 200
-    assert all(codec.check(m.arbitration_id, m.data)[0] is None for m in js)
+    assert all(m.is_fd and len(m.data) == SECURED_LEN for m in js)  # secured frames: PDU + freshness + MAC
+    assert all(codec.check(m.arbitration_id, m.data[:8])[0] is None for m in js)
     assert any(m.arbitration_id == 0x80 for m in msgs)  # our own TorqueCommands are in it too
 
 

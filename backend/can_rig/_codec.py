@@ -107,6 +107,9 @@ REJECT_KINDS: tuple[str, ...] = (
     "unexpected_id",  # a frame only this node may send (a second master on the bus)
     "error_frame",  # a CAN error frame
     "remote_frame",  # an RTR frame (the protocol uses none)
+    "unauthenticated",  # protocol 2: not a secured frame on a secured ID (classic / wrong length / before the session)
+    "bad_mac",  # protocol 2: the SecOC MAC does not verify (forged, altered, another session's key)
+    "replay",  # protocol 2: MAC good, freshness value not newer than the last accepted
 )
 # Frames that are not ours at all: counted, never a fault by themselves (a shared bus has other nodes).
 FOREIGN_KINDS: tuple[str, ...] = ("unknown_id",)
@@ -147,6 +150,11 @@ class MessageSpec:
 OPTIONAL_SIGNALS = frozenset({("JointState", "InteractionTorque"), ("PilotState", "ShankAngle")})
 
 
+def _attr(message, name: str, default):
+    attrs = message.dbc.attributes if message.dbc is not None else {}
+    return attrs[name].value if name in attrs else default
+
+
 class Codec:
     """Encode and check the frames of one node (``"HOST"`` or ``"RIG"``).
 
@@ -169,6 +177,8 @@ class Codec:
             self.by_id[m.frame_id] = spec
         # IDs this node must never receive from someone else
         self.own_only = frozenset(s.frame_id for s in self.by_id.values() if s.senders == (node,))
+        # protocol 2: IDs that travel as secured frames (DBC attribute SecOC_Protected, default 1)
+        self.secured = frozenset(m.frame_id for m in self.db.messages if _attr(m, "SecOC_Protected", 1))
 
     @staticmethod
     def _spec(m) -> MessageSpec:

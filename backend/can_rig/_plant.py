@@ -43,6 +43,7 @@ from ..types import (
     STATUS_ESTOP,
     STATUS_SENSOR_FAULT,
     STATUS_STALE,
+    ZERO_COMMAND,
     Command,
     PlantState,
 )
@@ -50,6 +51,8 @@ from ._codec import FOREIGN_KINDS, REJECT_KINDS, AliveCheck, Codec, CodecError, 
 from ._faults import FAULT_PREFIXES, HOST_STATE, CanFault, _Joint
 from ._log import CanLog
 from ._plant_io import CanPlantIO
+from ._plant_session import CanPlantSession
+from ._session import LegIdentity, load_pairing_key
 from ._reader import BusReader
 
 __all__ = ["CanConfig", "CanPlant", "CanFault", "HOST_STATE", "FAULT_PREFIXES"]
@@ -65,13 +68,15 @@ class CanConfig(Validated):
     max_counter_delta: int = param(2, lo=1, hi=14, doc="largest accepted AliveCounter step (larger: counter_jump)")
     max_age: int = param(3, lo=0, hi=14, doc="a JointState answering a TorqueCommand older than this many periods is stale")
     reject_limit: int = param(10, lo=0, hi=1_000_000, doc="this many rejected frames within watchdog_periods -> fault can_integrity (0: off)")
+    reject_rate_limit: int = param(25, lo=0, hi=1_000_000, doc="this many rejected frames within reject_rate_periods -> fault can_reject_rate: a sustained trickle (e.g. 1 malformed frame per ms) that never fills the short window (0: off)")
+    reject_rate_periods: int = param(100, lo=1, hi=100_000, doc="window of reject_rate_limit (periods)")
     rx_wait: float = param(0.0, lo=0.0, hi=1.0, unit="s", doc="read() waits up to this long for a JointState newer than the last (0: live, take the newest; lockstep runs against the emulator want 0.05-0.1)")
     start_timeout: float = param(1.0, lo=0.0, hi=60.0, unit="s", doc="start() waits this long for the rig's first JointState")
     rtt_samples: int = param(200_000, lo=0, hi=10_000_000, doc="round-trip times kept for rtt_stats()")
     gc_freeze: bool = param(True, doc="start() runs gc.collect() and gc.freeze() before the reader starts, so a later full garbage collection (~10-15 ms with the GIL held in the engine process) scans only what the trial allocates")
 
 
-class CanPlant(CanPlantIO):
+class CanPlant(CanPlantIO, CanPlantSession):
     """A rig on a CAN bus behind the :class:`~backend.plant.Plant` interface.
 
     Args:
@@ -89,6 +94,12 @@ class CanPlant(CanPlantIO):
         log_path: write every frame sent and received to this python-can log
             (``.blf`` or ``.log``) from :meth:`start` to :meth:`stop`.
         bus_kwargs: more keyword arguments for ``can.Bus``.
+        pairing_key: the pre-shared pairing key (bytes) or its key file;
+            None: ``$MIPEXO_CAN_PAIRING_KEY_FILE`` or
+            ``~/.config/mipexo/can-pairing.key`` (created if missing).
+        expect_leg: the leg the controller models; a rig that reports
+            another is refused at :meth:`start` (``can_session``).  None:
+            any leg (reported in :meth:`session_info`).
     """
 
     def __init__(
@@ -103,6 +114,8 @@ class CanPlant(CanPlantIO):
         bus: can.BusABC | None = None,
         log_path: str | Path | None = None,
         bus_kwargs: dict[str, Any] | None = None,
+        pairing_key: bytes | str | Path | None = None,
+        expect_leg: LegIdentity | None = None,
         **options: Any,
     ) -> None:
         if bus is None and interface not in can.VALID_INTERFACES:
@@ -111,6 +124,14 @@ class CanPlant(CanPlantIO):
             raise ParameterError("CanPlant.dt", dt, "in [0.0001, 0.02] s")
         if not (isinstance(bitrate, int) and 10_000 <= bitrate <= 8_000_000):
             raise ParameterError("CanPlant.bitrate", bitrate, "an integer in [10000, 8000000] b/s")
+        if expect_leg is not None and not isinstance(expect_leg, LegIdentity):
+            raise ParameterError("CanPlant.expect_leg", expect_leg, "a backend.can_rig.LegIdentity or None")
+        try:
+            self._pairing_key = load_pairing_key(pairing_key)
+        except (OSError, ValueError) as exc:
+            raise ParameterError("CanPlant.pairing_key", str(pairing_key) if not isinstance(pairing_key, bytes) else "<bytes>", f"a key of at least 16 bytes or a readable key file of hex digits ({exc})") from None
+        self.expect_leg = expect_leg
+        self._tx_session_alive = 0
         base = config if config is not None else CanConfig()
         self.config: CanConfig = base.replace(**options) if options else base
         self.interface = interface
@@ -142,7 +163,7 @@ class CanPlant(CanPlantIO):
     # -- state -----------------------------------------------------------------
     def _reset_state(self) -> None:
         c = self.config
-        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error", "log_errors") + REJECT_KINDS + FOREIGN_KINDS, 0)
+        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error", "log_errors", "sessions", "session_refused") + REJECT_KINDS + FOREIGN_KINDS, 0)
         """Per-kind frame counts (reader thread writes, anyone reads): rx_frames = valid + rejects + unknown_id."""
         self._alive = AliveCheck(c.max_counter_delta)
         self._rejects = 0  # rejected frames on our IDs + error frames (reader)
@@ -158,6 +179,7 @@ class CanPlant(CanPlantIO):
         self._cycle_echo: int | None = None
         # control-thread state
         self._consumed_js = 0
+        self._seen_js = 0
         self._consumed_ps = 0
         self._consumed_hb = 0
         self._missed = 0
@@ -166,6 +188,17 @@ class CanPlant(CanPlantIO):
         self.max_missed = 0
         self._rej_seen = 0
         self._rej_window: deque[int] = deque(maxlen=c.watchdog_periods)
+        self._rate_window: deque[int] = deque(maxlen=c.reject_rate_periods)
+        self._rate_sum = 0
+        # the session (reader thread writes _offer; start() the rest)
+        self._secure = None
+        self._offer = None
+        self._host_nonce: bytes | None = None
+        self.rig_id: str | None = None
+        self.rig_leg: LegIdentity | None = None
+        self._rig_rejects = (0, 0, 0)  # the rig's rejects of our frames (auth, replay, malformed), from RigHeartbeat
+        self._reported_fault = False  # our HostHeartbeat says Fault (the engine writes ZERO_COMMAND)
+        self._reset_grace = 0  # reads left in which a Fault RigHeartbeat may predate our Reset
         self._prev_stride: int | None = None
         self._tx_alive = 0
         self._tx_hb_alive = 0
@@ -207,6 +240,7 @@ class CanPlant(CanPlantIO):
             gc.freeze()
         self._running = True
         self._reader = BusReader(self._bus, self._on_message, self._on_error, name="can-rx").start()
+        self._pair()
         self._send_heartbeat("boot")
         deadline = time.perf_counter() + self.config.start_timeout
         with self._cond:
@@ -227,16 +261,17 @@ class CanPlant(CanPlantIO):
         """
         c = self.config
         self._ticks += 1
-        if self._consumed_js == (self._js.seq if self._js is not None else 0) and c.rx_wait > 0:
+        if self._seen_js == (self._js.seq if self._js is not None else 0) and c.rx_wait > 0:
             # once the watchdog has tripped, wait at most one period: a silent rig must not stall the loop
             deadline = time.perf_counter() + (c.rx_wait if self._missed < c.watchdog_periods else min(c.rx_wait, self.dt))
             with self._cond:
-                while self._js is None or self._js.seq == self._consumed_js:
+                while self._js is None or self._js.seq == self._seen_js:
                     left = deadline - time.perf_counter()
                     if left <= 0:
                         break
                     self._cond.wait(left)
         js, pilot, gait, hb = self._js, self._pilot, self._gait, self._rig_hb
+        self._seen_js = js.seq if js is not None else 0  # also on a fault path below: the next read waits for a newer one
         # faults the reader saw, most specific first
         err = self._bus_error
         if err is not None:
@@ -245,13 +280,22 @@ class CanPlant(CanPlantIO):
         active, source = self._rig_estop
         if active:
             return self._problem(t, f"can_estop: e-stop frame from the rig (source {source})", STATUS_ESTOP)
-        if hb is not None and hb[1] == HOST_STATE["fault"]:
+        if self._reset_grace:
+            self._reset_grace -= 1
+            if hb is not None and hb[1] != HOST_STATE["fault"]:
+                self._reset_grace = 0  # the rig confirmed the reset
+        if hb is not None and hb[1] == HOST_STATE["fault"] and not self._reset_grace:
             return self._problem(t, f"can_rig_fault: rig reports fault code {hb[2]}", STATUS_SENSOR_FAULT)
         rej = self._rejects
         self._rej_window.append(rej - self._rej_seen)
         self._rej_seen = rej
         if c.reject_limit and sum(self._rej_window) >= c.reject_limit:
             return self._problem(t, f"can_integrity: {sum(self._rej_window)} frames rejected within {c.watchdog_periods} periods (last: {self._last_reject})", STATUS_BUS_ERROR)
+        rw = self._rate_window
+        self._rate_sum += self._rej_window[-1] - (rw[0] if len(rw) == rw.maxlen else 0)
+        rw.append(self._rej_window[-1])
+        if c.reject_rate_limit and self._rate_sum >= c.reject_rate_limit:
+            return self._problem(t, f"can_reject_rate: {self._rate_sum} frames rejected within {c.reject_rate_periods} periods, a sustained rate (last: {self._last_reject})", STATUS_BUS_ERROR)
         # watchdogs
         if js is not None and js.seq != self._consumed_js:
             self._consumed_js = js.seq
@@ -330,8 +374,14 @@ class CanPlant(CanPlantIO):
         if not enable:
             t0 = t1 = 0.0
         self._tx_count += 1
+        faulted = cmd is ZERO_COMMAND  # what the engine writes while a fault is latched
+        if faulted and not self._reported_fault:
+            self._reported_fault = True  # tell the rig at once: it latches its drive off
+            self._send_heartbeat("fault")
+        elif not faulted and self._reported_fault:
+            self._reported_fault = False
         if self._tx_count % self.config.heartbeat_every == 0:
-            self._send_heartbeat("running" if enable else "ready")
+            self._send_heartbeat("fault" if faulted else "running" if enable else "ready")
         self._tx_alive = alive = (self._tx_alive + 1) & 0xF
         try:
             data = self.codec.encode("TorqueCommand", {"Torque_J0": t0, "Torque_J1": t1, "Enable": enable}, alive)

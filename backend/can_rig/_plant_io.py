@@ -11,8 +11,9 @@ import can
 import numpy as np
 
 from ._codec import REJECT_KINDS
-from ._faults import HOST_STATE, CanFault, _Joint
+from ._faults import HOST_STATE, CanFault, _Joint, group_rejects
 from ._log import CanLog
+from ._session import SESSION_REQUEST_ID, SESSION_RESPONSE_ID
 
 __all__ = ["CanPlantIO"]
 
@@ -79,6 +80,8 @@ class CanPlantIO:
             "last_reject": self._last_reject,
             "log": {"path": str(self._log.path), "written": self._log.written, "errors": self._log.errors} if self._log is not None else None,
             "bus": f"{self.interface}:{self.channel}" if self._external_bus is None else str(getattr(self._external_bus, "channel_info", "external")),
+            "session": self.session_info(),
+            "rejected_by_kind": self.rejects_by_kind(),
         }
 
     def status_fields(self) -> dict[str, float]:
@@ -88,7 +91,16 @@ class CanPlantIO:
         """
         c = self.counters
         rtt_max, self._rtt_window_max = self._rtt_window_max, 0.0
+        g = group_rejects(c)
+        rig = self._rig_rejects
         return {
+            "can_rej_auth": float(g["auth"]),
+            "can_rej_replay": float(g["replay"]),
+            "can_rej_stale": float(g["stale"]),
+            "can_rej_malformed": float(g["malformed"]),
+            "can_rig_rej_auth": float(rig[0]),
+            "can_rig_rej_replay": float(rig[1]),
+            "can_rig_rej_malformed": float(rig[2]),
             "can_rx": float(c["rx_frames"]),
             "can_valid": float(c["valid"]),
             "can_rejected": float(self.rejected()),
@@ -110,13 +122,27 @@ class CanPlantIO:
         return CanFault(reason)
 
     def _send(self, name: str, data: bytearray) -> None:
+        """Send one protocol frame: secured (CAN FD, freshness + MAC) once the session is up."""
+        fid = self._spec[name].frame_id
+        sec = self._secure
+        if sec is None:
+            self._send_raw(fid, data, fd=False)
+            return
+        with self._send_lock:  # the freshness value is taken under the same lock as the send order
+            self._send_raw(fid, sec.protect(fid, data), fd=True, locked=True)
+
+    def _send_raw(self, fid: int, data: bytes | bytearray, *, fd: bool, locked: bool = False) -> None:
         bus = self._bus
         if bus is None:
             raise self._fault("can_send_error: bus not open")
-        msg = can.Message(arbitration_id=self._spec[name].frame_id, data=data, is_extended_id=False, timestamp=time.time(), is_rx=False)
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd, timestamp=time.time(), is_rx=False)
+        name = self.codec.by_id[fid].name
         try:
-            with self._send_lock:
+            if locked:
                 bus.send(msg, timeout=self.dt)
+            else:
+                with self._send_lock:
+                    bus.send(msg, timeout=self.dt)
         except Exception as exc:
             self.counters["tx_errors"] += 1
             raise self._fault(f"can_send_error: {name}: {type(exc).__name__}: {exc}") from None
@@ -153,7 +179,24 @@ class CanPlantIO:
         counters = self.counters
         counters["rx_frames"] += 1
         fid = msg.arbitration_id
-        kind, spec, values, alive = self.codec.check(fid, msg.data, is_extended=msg.is_extended_id, is_error=msg.is_error_frame, is_remote=msg.is_remote_frame)
+        data = msg.data
+        if not (msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame):
+            if fid == SESSION_RESPONSE_ID or fid == SESSION_REQUEST_ID:
+                self._on_session_frame(fid, bytes(data))
+                return
+            if fid in self.codec.own_only:
+                self._reject("unexpected_id")  # a second master sends on our IDs
+                return
+            if fid in self.codec.secured:
+                sec = self._secure
+                if sec is None:
+                    self._reject("unauthenticated")
+                    return
+                kind, data = sec.verify(fid, data, self.codec.by_id[fid].length)
+                if kind is not None:
+                    self._reject(kind)
+                    return
+        kind, spec, values, alive = self.codec.check(fid, data, is_extended=msg.is_extended_id, is_error=msg.is_error_frame, is_remote=msg.is_remote_frame)
         if kind is not None:
             if kind == "unknown_id":
                 counters["unknown_id"] += 1
@@ -210,6 +253,7 @@ class CanPlantIO:
             self._gait = (int(values["StrideCount_L"]), int(values["HeelStrike_L"]), bool(values["Stance_L"]))
         elif fid == self._id_hb:
             self._rig_hb = (self._seq, int(values["State"]), int(values["FaultCode"]))
+            self._rig_rejects = (int(values["RejectedAuth"]), int(values["RejectedReplay"]), int(values["RejectedMalformed"]))
         elif fid == self._id_estop:
             if int(values["Source"]) != 0:  # our own e-stop echoed by a bridge is not the rig's
                 self._rig_estop = (bool(values["EStopActive"]), int(values["Source"]))
