@@ -5,12 +5,14 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
 
 from backend.can_rig import CanPlant
 from backend.params import ParameterError
+from backend.plant import PlantFault
 from sim.scenarios import build_engine
 
 
@@ -116,15 +118,30 @@ def test_one_emulator_serves_one_host_after_another():
             assert eng.safety.fault is None, eng.safety.fault_detail
             assert plant.rtt_stats()["n"] >= 199
         first = CanPlant(interface="remote", channel=url, rx_wait=0.2)
-        first.start()
-        second = CanPlant(interface="remote", channel=url, rx_wait=0.2)
-        second.start()  # replaces the first host
-        eng = build_engine(controller="mip", plant=second)
-        for _ in range(100):
+        eng = build_engine(controller="mip", plant=first)
+        eng.start()
+        for _ in range(50):
             eng.tick()
+        second = CanPlant(interface="remote", channel=url, rx_wait=0.2)
+        refused: list[BaseException] = []
+
+        def connect() -> None:
+            try:
+                second.start()
+            except PlantFault as exc:
+                refused.append(exc)
+
+        th = threading.Thread(target=connect)
+        th.start()  # a second local client, while the first one keeps ticking
+        while th.is_alive():
+            eng.tick()
+        for _ in range(100):  # and the first host keeps the rig, undisturbed
+            eng.tick()
+        assert len(refused) == 1 and refused[0].name == "can_bus_error" and "busy" in refused[0].reason
         assert eng.safety.fault is None, eng.safety.fault_detail
-        second.stop()
-        first.stop()
+        assert first.counters["valid"] > 300 and first.rejected() == 0
+        eng.stop()
     finally:
         out = _stop(proc)
     assert "Traceback" not in out, out
+    assert "refused" in out and "refused_hosts': 1" in out  # the emulator reports the refused host

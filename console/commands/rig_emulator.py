@@ -36,6 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bitrate", type=int, default=1_000_000, help="bus: bit rate (default 1000000)")
     p.add_argument("--clock", choices=("command", "wall"), default="command", help="command: one step per TorqueCommand (default); wall: free-running 1/dt")
     p.add_argument("--pilot", choices=("sine", "multi"), default="sine", help="pilot trajectory (default sine)")
+    p.add_argument("--preset", choices=("rig_like", "paper"), default="rig_like", help="the simulated leg (default rig_like, the console's default): the session reports it, and a console whose controller models another leg refuses the rig")
+    p.add_argument("--pairing-key-file", default=None, metavar="PATH", help="pre-shared CAN pairing key (64 hex digits; default $MIPEXO_CAN_PAIRING_KEY_FILE or ~/.config/mipexo/can-pairing.key, created if missing); the console must use the same")
+    p.add_argument("--rig-id", default="emulator", help="the rig's name in the session (at most 8 ASCII characters)")
+    p.add_argument("--host-timeout", type=float, default=0.1, metavar="S", help="command clock: no authenticated host frame for S seconds while the drive is enabled latches the drive off until the host's authenticated reset (default 0.1; 0: off)")
     p.add_argument("--dt", type=float, default=1e-3, help="simulation step, s (default 0.001)")
     p.add_argument("--fault", action="append", default=[], metavar="KIND[@START][+DURATION]", help="schedule a fault (repeatable), e.g. silent@5+0.5, garbage@2")
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many seconds of wall time (default: until Ctrl-C)")
@@ -61,8 +65,10 @@ def _parse_fault(text: str, dt: float) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
+    from backend.can_rig import key_id, load_pairing_key
     from sim.pilots import make_pilot
     from sim.plant import SimPlant
+    from sim.rig_like import preset as leg_preset
     from sim.rig_emulator import DEFAULT_RT_PRIORITY, RemoteBridge, RemoteRigServer, RigEmulator, freeze_gc, tune_process
 
     prio = DEFAULT_RT_PRIORITY if args.rt_priority is None else args.rt_priority
@@ -74,20 +80,23 @@ def run(args: argparse.Namespace) -> int:
     tuned = tune_process(prio, switch_interval=args.switch_interval or None)
     try:
         faults = [_parse_fault(f, args.dt) for f in args.fault]
-        plant = SimPlant(make_pilot(args.pilot), dt=args.dt)
+        leg, sensors = leg_preset(args.preset)
+        plant = SimPlant(make_pilot(args.pilot), leg=leg, sensors=sensors, dt=args.dt)
+        key = load_pairing_key(args.pairing_key_file)
+        session = dict(pairing_key=key, rig_id=args.rig_id, host_timeout_s=args.host_timeout)
         bridge = None
         if args.transport == "remote":
-            emu = RigEmulator(plant, interface=None, clock=args.clock, dt=args.dt)
+            emu = RigEmulator(plant, interface=None, clock=args.clock, dt=args.dt, **session)
             bridge = RemoteRigServer(emu, args.host, args.port)
             where = f"{bridge.url} (python-can-remote, served by the emulator)"
         elif args.transport == "remote-bridge":
             bridge = RemoteBridge(args.host, args.port, channel=args.channel)
-            emu = RigEmulator(plant, interface="virtual", channel=args.channel, clock=args.clock, dt=args.dt)
+            emu = RigEmulator(plant, interface="virtual", channel=args.channel, clock=args.clock, dt=args.dt, **session)
             where = f"{bridge.url} (python-can-remote over virtual:{args.channel})"
         else:
-            emu = RigEmulator(plant, interface=args.interface, channel=args.channel, clock=args.clock, dt=args.dt, bus_kwargs={"bitrate": args.bitrate})
+            emu = RigEmulator(plant, interface=args.interface, channel=args.channel, clock=args.clock, dt=args.dt, bus_kwargs={"bitrate": args.bitrate, "fd": True}, **session)
             where = f"{args.interface}:{args.channel}"
-    except (ParameterError, OSError) as exc:
+    except (ParameterError, OSError, ValueError) as exc:
         print(f"mipexo rig-emulator: {exc}", file=sys.stderr)
         return 2
     for f in faults:
@@ -97,12 +106,14 @@ def run(args: argparse.Namespace) -> int:
     if args.gc_freeze:
         tuned += ", " + freeze_gc()
     emu.start()
-    print(f"rig emulator ready on {where}; clock {args.clock}, pilot {args.pilot}; {tuned}", flush=True)
+    print(f"rig emulator ready on {where}; clock {args.clock}, pilot {args.pilot}, {emu.identity.describe()}, rig id {emu.rig_id!r}, pairing key {key_id(key)}; {tuned}", flush=True)
     t0 = time.monotonic()
     last = t0
     try:
         while not stop.is_set():
             stop.wait(0.1)
+            while emu.events:  # refused hosts, latches: the operator sees them
+                print(f"rig emulator: {emu.events.popleft()}", flush=True)
             now = time.monotonic()
             if args.duration and now - t0 >= args.duration:
                 break
