@@ -163,7 +163,7 @@ class CanPlant(CanPlantIO, CanPlantSession):
     # -- state -----------------------------------------------------------------
     def _reset_state(self) -> None:
         c = self.config
-        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error", "log_errors", "sessions", "session_refused") + REJECT_KINDS + FOREIGN_KINDS, 0)
+        self.counters: dict[str, int] = dict.fromkeys(("rx_frames", "valid", "lost_frames", "tx_frames", "tx_errors", "bus_error", "log_errors", "sessions", "session_refused", "other_host") + REJECT_KINDS + FOREIGN_KINDS, 0)
         """Per-kind frame counts (reader thread writes, anyone reads): rx_frames = valid + rejects + unknown_id."""
         self._alive = AliveCheck(c.max_counter_delta)
         self._rejects = 0  # rejected frames on our IDs + error frames (reader)

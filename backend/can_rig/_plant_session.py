@@ -83,12 +83,11 @@ class CanPlantSession:
     # -- reader thread -----------------------------------------------------------
     def _on_session_frame(self, fid: int, data: bytes) -> None:
         """A SessionResponse (or a SessionRequest of another host, which only the rig may receive)."""
-        if fid == SESSION_REQUEST_ID:
-            self._reject("unexpected_id")
-            return
         nonce = self._host_nonce
-        if nonce is None or self._secure is not None:
-            self._reject("unauthenticated")  # nobody asked: a replayed or forged response
+        if fid == SESSION_REQUEST_ID or nonce is None or self._secure is not None:
+            # another host asking the rig (which refuses it while we hold the session), or the
+            # answer to it: counted, not a reject; it cannot touch our session (no key, no nonce)
+            self.counters["other_host"] += 1
             return
         kind, offer = parse_response(self._pairing_key, nonce, data)
         if kind is not None:
