@@ -263,6 +263,14 @@ STATUS_FIELDS: tuple[str, ...] = (
     "saturated_ticks",
     "exceptions",
     "console_alive",
+    # CAN plant only (backend.can_rig.REJECT_GROUPS): frames rejected by the host, and by the rig (its RigHeartbeat)
+    "can_rej_auth",
+    "can_rej_replay",
+    "can_rej_stale",
+    "can_rej_malformed",
+    "can_rig_rej_auth",
+    "can_rig_rej_replay",
+    "can_rig_rej_malformed",
 )
 """Named values of the engine status (all float64)."""
 

@@ -346,9 +346,14 @@ def test_100k_malformed_frames_on_the_bus_are_all_counted(channel):
         deadline = time.time() + 60
         while plant.counters["rx_frames"] - base["rx_frames"] < 100_000 and time.time() < deadline:
             time.sleep(0.05)
-        # protocol 2: a classic frame on a secured ID is rejected before its CRC is looked at
-        want = {"unauthenticated": want.get("bad_dlc", 0) + want.get("bad_checksum", 0), "unknown_id": want.get("unknown_id", 0)}
-        got = {k: plant.counters[k] - base[k] for k in ("unauthenticated", "unknown_id")}
+        # protocol 2: a classic frame on a secured ID is rejected before its CRC is looked at;
+        # the session frames (not secured) are checked for length and CRC as before
+        want = {}
+        for msg, kind in frames:
+            if kind != "unknown_id" and msg.arbitration_id in plant.codec.secured:
+                kind = "unauthenticated"
+            want[kind] = want.get(kind, 0) + 1
+        got = {k: plant.counters[k] - base[k] for k in want}
         assert got == want
         assert plant.counters["rx_frames"] == plant.counters["valid"] + plant.rejected() + plant.counters["unknown_id"]
         assert plant._reader is not None and plant._reader.alive

@@ -9,6 +9,7 @@ import os
 import time
 from typing import Any
 
+from ._codec import frame_crc
 from ._faults import group_rejects
 from ._secoc import SecureChannel
 from ._session import (
@@ -83,6 +84,13 @@ class CanPlantSession:
     # -- reader thread -----------------------------------------------------------
     def _on_session_frame(self, fid: int, data: bytes) -> None:
         """A SessionResponse (or a SessionRequest of another host, which only the rig may receive)."""
+        spec = self.codec.by_id[fid]
+        if len(data) != spec.length:
+            self._reject("bad_dlc")
+            return
+        if frame_crc(fid, memoryview(data)[:-1]) != data[-1]:
+            self._reject("bad_checksum")
+            return
         nonce = self._host_nonce
         if fid == SESSION_REQUEST_ID or nonce is None or self._secure is not None:
             # another host asking the rig (which refuses it while we hold the session), or the

@@ -17,6 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-interface", default=None, help="with --plant can: python-can interface (e.g. remote, socketcan, virtual)")
     p.add_argument("--can-channel", default=None, help="with --plant can: python-can channel (e.g. ws://127.0.0.1:54701/, can0)")
     p.add_argument("--can-bitrate", type=int, default=None, help="with --plant can: bitrate (default: the plant's, 1 Mbit/s)")
+    p.add_argument("--can-pairing-key-file", default=None, metavar="PATH", help="with --plant can: the pre-shared pairing key the rig (or mipexo rig-emulator --pairing-key-file) holds (default $MIPEXO_CAN_PAIRING_KEY_FILE or ~/.config/mipexo/can-pairing.key)")
     p.add_argument("--api-port", type=int, default=8000, help="HTTP API port (default 8000)")
     p.add_argument("--viser-port", type=int, default=8080, help="viser view port (default 8080)")
     p.add_argument("--host", default="127.0.0.1", help="bind address of the API and the view (default 127.0.0.1)")
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from console.web.view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this
-    for flag, key in (("can_interface", "interface"), ("can_channel", "channel"), ("can_bitrate", "bitrate")):
+    for flag, key in (("can_interface", "interface"), ("can_channel", "channel"), ("can_bitrate", "bitrate"), ("can_pairing_key_file", "pairing_key")):
         value = getattr(args, flag, None)
         if value is not None:
             if args.plant != "can":

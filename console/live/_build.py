@@ -44,7 +44,12 @@ def build_trial(host, spec: TrialSpec) -> Engine:
             raise ParameterError("pilot", spec.pilot, "one of 'sine', 'multi'")
         plant = create_plant("sim", pilot=pilot, leg=leg, sensors=sensors, dt=host.dt, **spec.plant_kwargs)
     else:
-        plant = create_plant(spec.plant, **{"dt": host.dt, **spec.plant_kwargs})
+        extra = {}
+        if spec.plant == "can":  # the rig must be the leg the controller models: the session refuses another
+            from sim.rig_emulator import leg_identity
+
+            extra["expect_leg"] = leg_identity(leg, sensors, preset=spec.preset)
+        plant = create_plant(spec.plant, **{"dt": host.dt, **extra, **spec.plant_kwargs})
     engine = build_engine(
         controller=spec.controller,
         predictor=spec.predictor,

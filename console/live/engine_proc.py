@@ -299,6 +299,10 @@ class EngineHost:
                 "console_alive": 0.0 if self.heartbeat.is_cut else 1.0,
             }
         )
+        rej = getattr(eng.plant, "rejects_by_kind", None) if eng is not None else None
+        if rej is not None:  # the CAN plant: rejected frames by kind, per side
+            r = rej()
+            self.status.write({f"can_rej_{k}": float(v) for k, v in r["host"].items()} | {f"can_rig_rej_{k}": float(v) for k, v in r["rig"].items()})
 
     def run(self) -> None:
         self.rt = try_realtime(self.cfg.rt_priority)

@@ -166,6 +166,12 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
                 "realtime_detail": self.engine_info.get("rt_detail", ""),
                 "heartbeat_age_ms": st.get("heartbeat_age_s", 0.0) * 1e3,
             },
+            "can": None if self.plant != "can" else {
+                "rejected": {
+                    "host": {k: int(st.get(f"can_rej_{k}", 0)) for k in ("auth", "replay", "stale", "malformed")},
+                    "rig": {k: int(st.get(f"can_rig_rej_{k}", 0)) for k in ("auth", "replay", "malformed")},
+                }
+            },
             "gains": self.gains.current.to_dict(),
             "gains_applied": {k: st.get(k, math.nan) for k in ("k_s", "k_d", "alpha", "lam", "learn_gain")},
             "sim": self.sim.current.to_dict() if self.plant == "sim" else None,

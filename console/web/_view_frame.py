@@ -105,4 +105,8 @@ class ViewFrames:
         ]
         if not st["engine_alive"]:
             lines.insert(0, "**ENGINE PROCESS NOT RUNNING**")
+        can = st.get("can")
+        if can:  # one line: frames the host and the rig rejected, by kind
+            h, r = can["rejected"]["host"], can["rejected"]["rig"]
+            lines.append(f"**CAN rejects** host: auth {h['auth']} · replay {h['replay']} · stale {h['stale']} · malformed {h['malformed']} — rig: auth {r['auth']} · replay {r['replay']} · malformed {r['malformed']}")
         self.status_md.content = "  \n".join(lines)
