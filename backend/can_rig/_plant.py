@@ -37,15 +37,7 @@ import numpy as np
 
 from ..params import ParameterError
 from ..plant import PlantFault
-from ..types import (
-    STATUS_BUS_ERROR,
-    STATUS_ESTOP,
-    STATUS_SENSOR_FAULT,
-    STATUS_STALE,
-    ZERO_COMMAND,
-    Command,
-    PlantState,
-)
+from ..types import STATUS_BUS_ERROR, STATUS_ESTOP, STATUS_SENSOR_FAULT, STATUS_STALE, ZERO_COMMAND, Command, PlantState
 from ._codec import FOREIGN_KINDS, REJECT_KINDS, AliveCheck, Codec, CodecError, load_dbc
 from ._config import CanConfig
 from ._faults import FAULT_PREFIXES, HOST_STATE, CanFault, _Joint

@@ -31,10 +31,21 @@ import numpy as np
 GOAL_P99_MS = 1.0
 
 
+def _matched(preset_name: str) -> dict:
+    """Engine options and the CanPlant's ``expect_leg`` for a leg preset, as the console builds them."""
+    from backend.control import AccelParams
+    from console.live.spec import ACCEL_CUTOFF_HZ
+    from sim.rig_emulator import leg_identity
+    from sim.rig_like import preset
+
+    leg, sensors = preset(preset_name)
+    return {"leg": leg, "sensors": sensors, "accel": AccelParams(source="measured", cutoff_hz=ACCEL_CUTOFF_HZ), "expect": leg_identity(leg, sensors, preset=preset_name)}
+
+
 def _trial(plant, ticks: int) -> dict:
     from sim.scenarios import build_engine
 
-    eng = build_engine(controller="mip", pilot="sine", plant=plant)
+    eng = build_engine(controller="mip", pilot="sine", plant=plant)  # the paper's bar: the emulator's default leg
     tick_s = np.empty(ticks)
     eng.start()
     try:
@@ -63,9 +74,10 @@ def bench_virtual(ticks: int = 5000) -> dict:
     from sim.rig_emulator import RigEmulator
 
     channel = f"bench-{uuid.uuid4().hex[:8]}"
+    m = _matched("paper")
     emu = RigEmulator(SimPlant(make_pilot("sine")), channel=channel).start()
     try:
-        return _trial(CanPlant(channel=channel, rx_wait=0.1), ticks)
+        return _trial(CanPlant(channel=channel, rx_wait=0.1, expect_leg=m["expect"]), ticks)
     finally:
         emu.stop()
 
@@ -102,9 +114,9 @@ def bench_loopback(ticks: int = 5000, timeout: float = 20.0) -> dict:
     """The emulator as its own process (``mipexo rig-emulator --port 0``), reached over python-can-remote on 127.0.0.1."""
     from backend.can_rig import CanPlant
 
-    proc, url, _ = _spawn_emulator(timeout=timeout)
+    proc, url, _ = _spawn_emulator(("--preset", "paper"), timeout=timeout)
     try:
-        out = _trial(CanPlant(interface="remote", channel=url, rx_wait=0.1), ticks)
+        out = _trial(CanPlant(interface="remote", channel=url, rx_wait=0.1, expect_leg=_matched("paper")["expect"]), ticks)
         out["transport"] = f"python-can-remote {url} (separate process)"
         return out
     finally:
@@ -141,7 +153,19 @@ def _cpu_times() -> tuple[float, float]:
         return 0.0, 0.0
 
 
-def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (), plant_options: dict | None = None, rt_priority: int = 50, switch_interval: float = 5e-5, learn_fifo: bool = True) -> dict:
+def _direct_saturation(preset_name: str, n: int) -> dict:
+    """The same trial on the direct SimPlant (lockstep): the plant's own saturation, for comparison."""
+    from sim.scenarios import build_engine
+
+    m = _matched(preset_name)
+    eng = build_engine(controller="mip", pilot="sine", leg=m["leg"], sensors=m["sensors"], accel=m["accel"])
+    eng.start()
+    eng.run_lockstep(n)
+    eng.stop()
+    return {"actuator": int(eng.plant.saturated_ticks), "safety": int(eng.safety.saturated_ticks), "fault": eng.safety.fault}
+
+
+def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (), plant_options: dict | None = None, rt_priority: int = 50, switch_interval: float = 5e-5, learn_fifo: bool = True, preset: str = "rig_like") -> dict:
     """The console engine's loop against the loopback emulator for ``seconds``; counts watchdog trips and gaps.
 
     The calling thread runs the loop the way ``console/engine_proc.py`` does
@@ -151,7 +175,11 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
     (``python -m console.bench.can --live``), not from a test.  The plant has
     the default CanConfig (watchdog 5 periods) unless ``plant_options`` says
     otherwise; every CanFault the plant raises is counted (the engine latches
-    the first, then the plant raises once per episode).  ``learn_fifo=False``
+    the first, then the plant raises once per episode).  The emulator runs
+    leg ``preset`` and the controller models the same leg (the session
+    refuses another), as the console does; the saturated ticks of the
+    emulator's actuator and of Safety are reported beside those of the same
+    trial on the direct SimPlant.  ``learn_fifo=False``
     puts the learning worker back to SCHED_OTHER (the engine process's worker
     inherits SCHED_FIFO from the control thread).
     """
@@ -162,7 +190,8 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
     from backend.realtime import RealtimeClock, try_realtime
     from sim.scenarios import build_engine
 
-    proc, url, ready = _spawn_emulator(tuple(emulator_args))
+    proc, url, ready = _spawn_emulator(("--preset", preset, *emulator_args))
+    m = _matched(preset)
     old_switch = sys.getswitchinterval()
     old_sched = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
     old_param = os.sched_getparam(0) if old_sched is not None else None
@@ -172,7 +201,7 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
         sys.setswitchinterval(switch_interval)
         init = None if learn_fifo else (lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)))
         pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="learn", initializer=init)
-        plant = CanPlant(interface="remote", channel=url, **(plant_options or {}))
+        plant = CanPlant(interface="remote", channel=url, expect_leg=m["expect"], **(plant_options or {}))
         trips: dict[str, int] = {}
         first_trip: list[float] = []
         read = plant.read
@@ -187,7 +216,7 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
                 raise
 
         plant.read = counting_read  # type: ignore[method-assign]
-        eng = build_engine(controller="mip", pilot="sine", plant=plant, learn_async=pool.submit)
+        eng = build_engine(controller="mip", pilot="sine", plant=plant, leg=m["leg"], accel=m["accel"], learn_async=pool.submit)
         n = int(round(seconds * 1000.0))
         missed = np.zeros(n, dtype=np.int32)
         clock = RealtimeClock(1000.0)
@@ -203,6 +232,9 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
         finally:
             eng.stop()
         cpu1 = _cpu_times()
+        proc.terminate()
+        tail = proc.communicate(timeout=10)[0]
+        sat = re.search(r"saturated (\d+)", tail or "")
         hist, longest = gap_histogram(missed)
         d = plant.diagnostics()
         return {
@@ -216,6 +248,10 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
             "first_trip_s": first_trip[0] if first_trip else None,
             "gaps": hist,
             "longest_gap": longest,
+            "preset": preset,
+            "saturated": {"actuator": int(sat.group(1)) if sat else None, "safety": int(eng.safety.saturated_ticks)},
+            "saturated_direct": _direct_saturation(preset, n),
+            "fault": eng.safety.fault_detail if eng.safety.fault else None,
             "rtt_ms": d["rtt"],
             "rejected": {k: v for k, v in d["counters"].items() if v and k not in ("rx_frames", "valid", "tx_frames", "unknown_id")},
             "overruns": clock.overruns,
@@ -246,6 +282,7 @@ def format_live(r: dict) -> str:
         f"  watchdog trips {r['trips']} {r['trips_by_kind']} (first at t = {r['first_trip_s']})\n"
         f"  gaps (periods: count) {gaps}  longest {r['longest_gap']}\n"
         f"  round trip p50 {rt['p50_ms']:.3f} ms  p99 {rt['p99_ms']:.3f} ms  max {rt['max_ms']:.2f} ms (n={rt['n']})\n"
+        f"  leg {r['preset']}: saturated ticks actuator {r['saturated']['actuator']}, safety {r['saturated']['safety']} (direct SimPlant, same trial: actuator {r['saturated_direct']['actuator']}, safety {r['saturated_direct']['safety']}); fault {r['fault']}\n"
         f"  rejected {r['rejected']}  overruns {r['overruns']}  skipped {r['skipped']}  exceptions {r['exceptions']}\n"
         f"  machine: load average {r['load_before']:.2f} before, {r['load_after']:.2f} after; CPU steal {r['steal_pct']:.1f} %"
     )

@@ -126,5 +126,5 @@ def run(args: argparse.Namespace) -> int:
         emu.stop()
         if bridge is not None:
             bridge.close()
-    print(f"rig emulator stopped after {emu.step} steps: {emu.counters}", flush=True)
+    print(f"rig emulator stopped after {emu.step} steps, actuator saturated {plant.saturated_ticks} of them: {emu.counters}", flush=True)
     return 0
