@@ -133,7 +133,7 @@ class RigFrames:
         bus = self._bus
         if bus is None:
             return
-        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=extended, is_fd=len(data) > 8, timestamp=time.time())
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=extended, is_fd=len(data) > 8, bitrate_switch=len(data) > 8, timestamp=time.time())
         try:
             with self._send_lock:
                 bus.send(msg)

@@ -135,7 +135,7 @@ class CanPlantIO:
         bus = self._bus
         if bus is None:
             raise self._fault("can_send_error: bus not open")
-        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd, timestamp=time.time(), is_rx=False)
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd, bitrate_switch=fd, timestamp=time.time(), is_rx=False)
         name = self.codec.by_id[fid].name
         try:
             if locked:
