@@ -285,6 +285,12 @@ def test_replay_web_serves_on_loopback_and_stops_its_children(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+            time.sleep(0.5)  # PDEATHSIG: the viewer dies with the replay process
+            left = subprocess.run(["pgrep", "-f", f"--web-viewer-port {web}"], capture_output=True, text=True).stdout.split()
+            for pid in left:  # never leak a spinning viewer into the rest of the suite
+                os.kill(int(pid), signal.SIGKILL)
+            assert not left, f"rerun outlived a SIGKILLed replay: {left}"
 
 
 def test_rig_like_plant_shows_mip_ahead_of_sac():

@@ -1,8 +1,10 @@
 """``mipexo replay FILE.rrd``: open a trial recording in the Rerun viewer (``--web``: Rerun's web viewer on 127.0.0.1).
 
-The ``rerun`` command is a wrapper that spawns the real viewer binary, so it
-runs in its own process group and the whole group is stopped on exit (a
-served file keeps a core busy even while nobody watches).  A recording whose
+The ``rerun`` command is a Python wrapper that spawns the real viewer binary:
+we start that binary directly when the installed ``rerun_cli`` package has it,
+in its own process group, stopped as a group on exit, and (on Linux) killed by
+the kernel if this process dies first (``PR_SET_PDEATHSIG``): a served file
+keeps a core busy even while nobody watches, so an orphaned viewer is a leak.  A recording whose
 console was killed mid-write is salvaged first (complete frames only).
 """
 
@@ -30,9 +32,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, help="stop serving after this many seconds (default: until Ctrl-C)")
 
 
+def _viewer_binary() -> str:
+    """The real viewer binary shipped in ``rerun_cli`` (no wrapper process), else the ``rerun`` on PATH."""
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).with_name("rerun")
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return str(exe)
+    except ImportError:
+        pass
+    return shutil.which("rerun") or "rerun"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Ask the kernel to SIGKILL the viewer when the process that started it dies (Linux only)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 def viewer_command(path: str, *, web: bool, bind: str = "127.0.0.1", web_port: int = 9090, grpc_port: int = 9876) -> list[str]:
-    """The ``rerun`` command line for ``path``."""
-    exe = shutil.which("rerun") or "rerun"
+    """The viewer command line for ``path``."""
+    exe = _viewer_binary()
     if not web:
         return [exe, path]
     return [exe, "--web-viewer", "--bind", bind, "--web-viewer-port", str(web_port), "--port", str(grpc_port), path]
@@ -76,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
 
     previous = signal.signal(signal.SIGTERM, _term)
     try:
-        proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+        # the main thread starts it, so PDEATHSIG fires only when this whole process ends
+        proc = subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent if sys.platform == "linux" else None)
     except FileNotFoundError:
         signal.signal(signal.SIGTERM, previous)
         print("mipexo replay: the `rerun` command is missing (pip install rerun-sdk)", file=sys.stderr)
