@@ -20,7 +20,9 @@ CSV_COLUMNS = SAMPLE_FIELDS  # t,theta_h,dtheta_h,theta,dtheta,theta_hat,dtheta_
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--leg", choices=("1dof", "two-link"), default="1dof", help="which leg (default: 1dof)")
     p.add_argument("--controller", choices=CONTROLLER_MODES, default="mip")
-    p.add_argument("--pilot", default="sine", help="sine | multi (1dof), gait (two-link)")
+    p.add_argument("--pilot", default="sine", help="sine | multi | harmonics | chirp | knee | step (1dof; --set pilot.FIELD=VALUE), gait (two-link)")
+    p.add_argument("--pilot-file", metavar="PATH", help="1dof: the pilot from a CSV t,theta_h[,heel_strike] (sim/pilot_file.py)")
+    p.add_argument("--preset", choices=("paper", "rig_like"), default="paper", help="1dof: simulated leg as serve's presets (default paper)")
     p.add_argument("--model-error", type=float, default=0.0, metavar="E", help="J_hat = (1-E) J, B_hat = (1-E) B; E in [0, 1)")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
     p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
@@ -47,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         from console.two_link_cmd import simulate_two_link
 
         return simulate_two_link(args)
-    from sim.scenarios import build_engine, metrics, parse_overrides, run_trial
+    from sim.scenarios import build_engine, metrics, run_trial
 
     if not (0.0 < args.duration <= 3600.0):
         print(f"error: --duration = {args.duration} is not allowed: must be in (0, 3600] s", file=sys.stderr)
@@ -56,15 +58,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --rate = {args.rate} is not allowed: must be in [200, 2000] Hz", file=sys.stderr)
         return 2
     try:
-        from backend.control import AccelParams, PredictorParams
+        from backend.control import PredictorParams
+        from sim.trial_presets import trial_setup
 
-        base = {"predictor": PredictorParams(mode=args.predictor), "accel": AccelParams(source=args.accel)}
-        o = parse_overrides(args.set, base)
+        base = {"predictor": PredictorParams(mode=args.predictor)}
+        o = trial_setup(preset_name=args.preset, pilot=args.pilot, pilot_file=args.pilot_file, items=args.set, duration=args.duration, accel_source=args.accel, base=base)
         engine = build_engine(
             controller=args.controller,
             predictor=o["predictor"],
             accel=o["accel"],
-            pilot=args.pilot,
+            pilot=o["pilot"],
             model_error=args.model_error,
             dt=1.0 / args.rate,
             leg=o.get("leg"),
@@ -88,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     sidecar = {
         "command": "simulate",
         "controller": args.controller,
+        "preset": args.preset,
         "overrides": list(args.set),
         "predictor": engine.predictor.params.to_dict(),
         "dmp": engine.predictor.dmp_params.to_dict(),

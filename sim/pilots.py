@@ -12,9 +12,11 @@ import math
 
 import numpy as np
 
-from backend.params import ParameterError
+from dataclasses import dataclass
 
-__all__ = ["SinePilot", "MultiPilot", "make_pilot", "PILOTS", "MULTI_CYCLES"]
+from backend.params import ParameterError, Validated, param, spec
+
+__all__ = ["SinePilot", "MultiPilot", "make_pilot", "pilot_from_settings", "split_pilot_settings", "PILOTS", "PILOT_PARAMS", "MULTI_CYCLES"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -24,9 +26,13 @@ class SinePilot:
 
     name = "sine"
 
-    def __init__(self, amplitude: float = math.pi / 6, omega: float = TWO_PI) -> None:
+    def __init__(self, amplitude: float = math.pi / 6, omega: float = TWO_PI, *, period: float | None = None) -> None:
         if not (math.isfinite(amplitude) and 0 < amplitude <= 1.5):
             raise ParameterError("pilot.amplitude", amplitude, "in (0, 1.5] rad")
+        if period is not None:
+            if not (math.isfinite(period) and TWO_PI / 40 <= period <= TWO_PI / 0.5):
+                raise ParameterError("pilot.period", period, f"in [{TWO_PI / 40:.4g}, {TWO_PI / 0.5:.4g}] s")
+            omega = TWO_PI / period
         if not (math.isfinite(omega) and 0.5 <= omega <= 40):
             raise ParameterError("pilot.omega", omega, "in [0.5, 40] rad/s")
         self.amplitude = float(amplitude)
@@ -152,13 +158,148 @@ class MultiPilot:
         return {"kind": self.name, "cycles": [list(c) for c in self.cycles], "blend": self.blend, "repeat": self.repeat}
 
 
-PILOTS = ("sine", "multi")
 
 
-def make_pilot(kind: str, **kwargs) -> SinePilot | MultiPilot:
-    """A pilot by name: ``sine`` or ``multi``."""
+# -- pilots by name + parameters (a registry the CLI, the suite and the live console share) --------
+
+
+def _omega(omega: float, period: float) -> float:
+    return TWO_PI / period if period > 0.0 else omega
+
+
+@dataclass(frozen=True)
+class SineParams(Validated):
+    """``sine``: A sin(omega t)."""
+
+    amplitude: float = param(math.pi / 6, lo=0.0, hi=1.5, lo_open=True, unit="rad", doc="amplitude A")
+    omega: float = param(TWO_PI, lo=0.5, hi=40.0, unit="rad/s", doc="angular frequency (ignored when period > 0)")
+    period: float = param(0.0, lo=0.0, hi=12.6, unit="s", doc="gait period T (0: from omega); need not be whole ticks")
+
+
+@dataclass(frozen=True)
+class HarmonicsParams(SineParams):
+    """``harmonics``: a sine plus 2nd and 3rd harmonics, optionally chirped."""
+
+    h2: float = param(0.3, lo=0.0, hi=1.0, doc="2nd harmonic, relative to the fundamental")
+    h3: float = param(0.15, lo=0.0, hi=1.0, doc="3rd harmonic, relative to the fundamental")
+    phase2: float = param(0.6, lo=-math.pi, hi=math.pi, unit="rad", doc="phase of the 2nd harmonic")
+    phase3: float = param(1.9, lo=-math.pi, hi=math.pi, unit="rad", doc="phase of the 3rd harmonic")
+    depth: float = param(0.0, lo=0.0, hi=0.5, doc="chirp: relative frequency swing (0: none)")
+    mod_period: float = param(10.0, lo=0.5, hi=1000.0, unit="s", doc="chirp: period of the frequency swing")
+
+
+@dataclass(frozen=True)
+class ChirpParams(SineParams):
+    """``chirp``: a sine whose frequency swings by +-depth around omega."""
+
+    depth: float = param(0.15, lo=0.0, hi=0.5, doc="relative frequency swing")
+    mod_period: float = param(10.0, lo=0.5, hi=1000.0, unit="s", doc="period of the frequency swing")
+
+
+@dataclass(frozen=True)
+class KneeParams(Validated):
+    """``knee``: the normal-walking knee curve (assets/gait) as a 1-DOF pilot, centred on its mean."""
+
+    speed: float = param(1.0, lo=0.2, hi=2.0, unit="m/s", doc="walking speed (picks the curve and the stride period)")
+    scale: float = param(1.0, lo=0.0, hi=2.0, lo_open=True, doc="multiplies the curve")
+    period: float = param(0.0, lo=0.0, hi=12.6, unit="s", doc="stride period (0: the data's, for the speed)")
+    depth: float = param(0.0, lo=0.0, hi=0.5, doc="chirp: relative frequency swing (0: none)")
+    mod_period: float = param(10.0, lo=0.5, hi=1000.0, unit="s", doc="chirp: period of the frequency swing")
+
+
+@dataclass(frozen=True)
+class StepParams(SineParams):
+    """``step``: sine cycles that change amplitude and/or period once, blended C2 (a MultiPilot)."""
+
+    amplitude2: float = param(math.pi / 4, lo=0.0, hi=1.5, lo_open=True, unit="rad", doc="amplitude after the step")
+    period2: float = param(0.0, lo=0.0, hi=12.6, unit="s", doc="period after the step (0: unchanged)")
+    cycles_before: int = param(5, lo=1, hi=1000, doc="gait cycles before the step")
+    cycles_after: int = param(1000, lo=1, hi=100000, doc="gait cycles after the step")
+    blend: float = param(0.2, lo=0.0, hi=5.0, lo_open=True, unit="s", doc="the step is blended over this time")
+
+
+@dataclass(frozen=True)
+class MultiParams(Validated):
+    """``multi``: the Table 1 pattern (9 cycles, two switches)."""
+
+    blend: float = param(0.2, lo=0.0, hi=5.0, lo_open=True, unit="s", doc="width of each transition")
+
+
+def _build(kind: str, p: Validated):
+    from .waveforms import ChirpPhase, FourierPilot, harmonics_pilot, knee_pilot
+
     if kind == "sine":
-        return SinePilot(**kwargs)
-    if kind == "multi":
+        return SinePilot(p.amplitude, _omega(p.omega, p.period))
+    if kind == "harmonics":
+        return harmonics_pilot(p.amplitude, _omega(p.omega, p.period), h2=p.h2, h3=p.h3, phase2=p.phase2, phase3=p.phase3, depth=p.depth, mod_period=p.mod_period)
+    if kind == "chirp":
+        return FourierPilot("chirp", [0.0], [1.0], ChirpPhase(_omega(p.omega, p.period), p.depth, p.mod_period), amplitude=p.amplitude)
+    if kind == "knee":
+        return knee_pilot(p.speed, scale=p.scale, period=p.period or None, depth=p.depth, mod_period=p.mod_period)
+    if kind == "step":
+        w1 = _omega(p.omega, p.period)
+        w2 = TWO_PI / p.period2 if p.period2 > 0 else w1
+        return MultiPilot(((p.amplitude, w1),) * p.cycles_before + ((p.amplitude2, w2),) * p.cycles_after, blend=p.blend)
+    return MultiPilot(blend=p.blend)
+
+
+PILOT_PARAMS: dict[str, type] = {
+    "sine": SineParams,
+    "multi": MultiParams,
+    "harmonics": HarmonicsParams,
+    "chirp": ChirpParams,
+    "knee": KneeParams,
+    "step": StepParams,
+}
+"""Pilot kind -> its parameters (``--set pilot.FIELD=VALUE``); ``file`` is :class:`sim.pilot_file.FilePilot`."""
+
+PILOTS = tuple(PILOT_PARAMS) + ("file",)
+
+
+def make_pilot(kind: str, **kwargs):
+    """A pilot by name and parameters, e.g. ``make_pilot("sine", period=1.0005)``, ``make_pilot("file", path=...)``.
+
+    ``multi`` also takes :class:`MultiPilot`'s own arguments (``cycles=...``).
+    """
+    if kind == "file":
+        from .pilot_file import FilePilot
+
+        if set(kwargs) != {"path"}:
+            raise ParameterError("pilot", kwargs, "file takes exactly path=...")
+        return FilePilot(kwargs["path"])
+    if kind == "multi" and set(kwargs) - {"blend"}:
         return MultiPilot(**kwargs)
-    raise ParameterError("pilot", kind, "one of " + ", ".join(repr(p) for p in PILOTS))
+    if kind not in PILOT_PARAMS:
+        raise ParameterError("pilot", kind, "one of " + ", ".join(repr(p) for p in PILOTS))
+    if kind in ("sine", "chirp", "harmonics", "step") and kwargs.get("period", 0.0) > 0 and "omega" in kwargs:
+        raise ParameterError("pilot.period", kwargs["period"], "given alone: pilot.omega and pilot.period name the same thing")
+    return _build(kind, PILOT_PARAMS[kind](**kwargs))
+
+
+def pilot_from_settings(kind: str, items: dict[str, str]):
+    """A pilot from ``--set pilot.FIELD=VALUE`` strings (values parsed by the field's kind)."""
+    if kind not in PILOT_PARAMS:
+        raise ParameterError("pilot", kind, "one of " + ", ".join(repr(p) for p in PILOT_PARAMS) + " (or --pilot-file)")
+    fields = dict(spec(PILOT_PARAMS[kind]))
+    kw = {}
+    for name, raw in items.items():
+        if name not in fields:
+            raise ParameterError(f"pilot.{name}", raw, f"a field of the {kind} pilot: " + ", ".join(fields))
+        k = fields[name]["kind"]
+        try:
+            kw[name] = k(raw) if k is not bool else raw.lower() in ("1", "true", "yes")
+        except ValueError:
+            raise ParameterError(f"pilot.{name}", raw, f"a {k.__name__}") from None
+    return make_pilot(kind, **kw)
+
+
+def split_pilot_settings(items: list[str]) -> tuple[dict[str, str], list[str]]:
+    """``--set`` items -> ({field: raw value} of the ``pilot.`` ones, the others unchanged)."""
+    mine, rest = {}, []
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if key.strip().startswith("pilot.") and sep:
+            mine[key.strip()[len("pilot."):]] = raw.strip()
+        else:
+            rest.append(item)
+    return mine, rest

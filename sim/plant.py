@@ -13,6 +13,7 @@ from backend.types import Command, PlantState
 
 from .leg import LegParams, rk4_step
 from .pilots import MultiPilot, SinePilot
+from .sensing import GaitEventSensor
 
 __all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing", "delayed"]
 
@@ -44,7 +45,11 @@ class SensorParams(Validated):
     torque_noise: float = param(0.0, lo=0.0, hi=10.0, unit="N·m", doc="std of white noise on the measured interaction torque")
     delay_ticks: int = param(0, lo=0, hi=20, doc="measurement delay in control ticks (bus + filtering)")
     torque_limit: float = param(0.0, lo=0.0, hi=1000.0, unit="N·m", doc="actuator saturation |tau| (0: none); saturated ticks are counted")
-    seed: int = param(0, lo=0, hi=2**31 - 1, doc="noise seed")
+    seed: int = param(0, lo=0, hi=2**31 - 1, doc="noise seed (also of the gait-event draws, sim.sensing)")
+    event_delay: float = param(0.0, lo=0.0, hi=0.2, unit="s", doc="heel-strike reports come this late (sim.sensing)")
+    event_jitter: float = param(0.0, lo=0.0, hi=0.2, unit="s", doc="plus a uniform late-only delay in [0, event_jitter] per heel strike")
+    event_miss: float = param(0.0, lo=0.0, hi=0.5, doc="probability that a heel strike is not reported")
+    event_spurious: float = param(0.0, lo=0.0, hi=0.5, doc="probability per heel strike of one false report 15-85 % of a cycle later")
 
 
 @dataclass(slots=True)
@@ -99,7 +104,8 @@ class SimPlant:
         self._t = 0.0
         self._theta, self._dtheta = th, dth
         self._tau = 0.0
-        self._cycle = 0
+        self._events = GaitEventSensor.from_sensors(self.sensors)
+        self._events.reset(0.0, self.pilot.phase(0.0))
         self._rng = np.random.default_rng(self.sensors.seed)
         self._delay: deque[PlantState] = deque()
         self.saturated_ticks = 0
@@ -140,11 +146,8 @@ class SimPlant:
         tau_h = leg.k_c * (xh - x) + leg.k_b * (vh - v)
         tr = self.truth
         tr.t, tr.theta, tr.dtheta, tr.theta_h, tr.dtheta_h, tr.tau_h = t, x, v, xh, vh, tau_h
-        # gait events: the pilot's own phase crossing a multiple of 2 pi (plantar sensor)
-        cycle = math.floor(self.pilot.phase(t) / (2.0 * math.pi) + 1e-9)
-        event = 1 if (t == 0.0 or cycle > self._cycle) else 0
-        if cycle > self._cycle:
-            self._cycle = cycle
+        # gait events: the pilot's own phase crossing a multiple of 2 pi, as a plantar sensor reports it
+        event = self._events.update(t, self.pilot.phase(t))
         s = self.sensors
         if self._ideal:
             return PlantState(t, x, v, xh, vh, tau_h, event)
