@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("console.serve_cmd", "run the operator console (engine process + viser view + HTTP API), 127.0.0.1 by default"),
     "simulate": ("console.simulate_cmd", "run one offline trial and write a CSV (and .rrd)"),
     "reproduce": ("console.reproduce_cmd", "reproduce the paper's Table 1 (or Table 2 with --hualex)"),
+    "robustness": ("console.robustness_cmd", "SAC vs MIP on a seeded suite of unseen gaits, sensing and model errors"),
     "bench": ("console.bench_cmd", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
     "replay": ("console.replay_cmd", "open a recorded .rrd in the Rerun viewer"),
     "rig-emulator": ("console.rig_cmd", "run the simulated leg behind the CAN protocol"),
