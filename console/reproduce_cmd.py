@@ -11,7 +11,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-RUNS = (("sac", "sac", "ilc"), ("mip_paper", "mip", "paper"), ("mip", "mip", "ilc"))
+RUNS = (("sac", "sac", "robust"), ("mip_paper", "mip", "paper"), ("mip", "mip", "robust"))
 METRICS = ("rmse", "mae", "mse", "nmse", "tau_h_rms", "tau_h_peak", "rmse_steady")
 
 

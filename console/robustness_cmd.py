@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", type=int, default=48, metavar="N", help="number of seeded cases (default 48, at least 1)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the case draw (default 0)")
     p.add_argument("--duration", type=float, default=16.0, metavar="S", help="simulated seconds per case (default 16)")
-    p.add_argument("--predictor", choices=PREDICTOR_MODES, default=None, help="predictor under test (default: the default predictor)")
+    p.add_argument("--predictor", choices=PREDICTOR_MODES, default=None, help="predictor under test (default robust)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--plot", metavar="PATH", help="PNG of SAC/MIP per case (default: JSON path with .png, else robustness.png)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
@@ -113,13 +113,12 @@ def report(doc: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from backend.control import PredictorParams
     from sim.robustness import make_cases, summarise
 
     if args.cases < 1 or args.jobs < 1 or not (2.0 <= args.duration <= 600.0):
         print("error: --cases and --jobs must be >= 1 and --duration in [2, 600] s", file=sys.stderr)
         return 2
-    predictor = args.predictor or PredictorParams().mode
+    predictor = args.predictor or "robust"
     cases = make_cases(args.cases, args.seed, duration=args.duration)
     t0 = time.perf_counter()
 

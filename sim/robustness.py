@@ -187,6 +187,8 @@ def run_case(case: dict, predictor: str = "robust", predictor_overrides: dict | 
         log = run_trial(eng, case["duration"])
         out[ctrl] = _cycle_figures(log, pilot)
         out[ctrl]["fault"] = eng.safety.fault
+        if ctrl == "mip" and hasattr(eng.predictor, "lead_authority"):
+            out[ctrl]["authority"] = eng.predictor.lead_authority  # the robust predictor gates its lead, not eq. 6
     s, m = out["sac"], out["mip"]
     n = min(len(s["cycle_peaks"]), len(m["cycle_peaks"]))
     peak_ratios = [m["cycle_peaks"][i] / s["cycle_peaks"][i] for i in range(n)]

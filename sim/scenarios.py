@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from backend.control import AccelParams, DmpParams, DmpPredictor, LegModel, MipController, PredictorParams
+from backend.control import AccelParams, DmpParams, LegModel, MipController, PredictorParams, predictor_for
 from backend.engine import Engine
 from backend.gains import Gains, GainStore
 from backend.params import ParameterError
@@ -77,7 +77,7 @@ class TickLog:
 def build_engine(
     *,
     controller: str = "mip",
-    predictor: str | PredictorParams = "ilc",
+    predictor: str | PredictorParams = "robust",
     accel: str | AccelParams = "measured",
     pilot: str | SinePilot | MultiPilot = "sine",
     model_error: float = 0.0,
@@ -96,7 +96,7 @@ def build_engine(
 
     Args:
         controller: "mip" or "sac".
-        predictor: "ilc" (default, anticipating) or "paper", or full PredictorParams.
+        predictor: "robust" (default), "ilc" or "paper", or full PredictorParams.
         accel: "measured" (default) or "implicit" (simulation only), or AccelParams.
         pilot: "sine", "multi" or a pilot object (for the simulated plant).
         model_error: e in J_hat = (1 - e) J, B_hat = (1 - e) B.
@@ -115,7 +115,7 @@ def build_engine(
     pred_p = PredictorParams(mode=predictor) if isinstance(predictor, str) else predictor
     model = LegModel.with_error(leg.J, leg.B, leg.mgl, model_error)
     ctrl = MipController(model, mode=controller, accel=accel_p, dt=plant.dt, plant_J=leg.J, plant_B=leg.B)
-    pred = DmpPredictor(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
+    pred = predictor_for(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
     safety = Safety(limits)
     return Engine(plant, ctrl, pred, gains=gains, safety=safety, sink=sink)
 

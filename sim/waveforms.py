@@ -20,7 +20,7 @@ import numpy as np
 
 from backend.params import ParameterError
 
-__all__ = ["FourierPilot", "ConstantPhase", "ChirpPhase", "harmonics_pilot", "knee_pilot"]
+__all__ = ["ChirpPhase", "ConstantPhase", "FourierPilot", "harmonics_pilot", "knee_pilot"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -94,7 +94,7 @@ class FourierPilot:
         ck, sk = c1, s1
         y = dy = 0.0
         k = 1
-        for a, b in zip(self._ak, self._bk):
+        for a, b in zip(self._ak, self._bk, strict=True):
             y += a * ck + b * sk
             dy += k * (b * ck - a * sk)
             ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1

@@ -2,7 +2,7 @@
 
 from .dmp import DmpParams, Oscillator, RhythmicDmp, lwr_update, periodic_basis
 from .mip import CONTROLLER_MODES, MipController
-from .predictor import PREDICTOR_MODES, DmpPredictor, PredictorParams, make_predictor
+from .predictor import PREDICTOR_MODES, DmpPredictor, PredictorParams, make_predictor, predictor_for
 from .sac import ACCEL_MODES, AccelEstimator, AccelParams, LegModel
 
 __all__ = [
@@ -21,4 +21,5 @@ __all__ = [
     "lwr_update",
     "make_predictor",
     "periodic_basis",
+    "predictor_for",
 ]
