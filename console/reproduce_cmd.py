@@ -19,6 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--accel", choices=("measured", "implicit"), default="measured", help="acceleration source of eq. 7 (default measured)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: one per core)")
+    p.add_argument("--warm-start", action="store_true", help="also the sine conditions with MIP started from an earlier trial's learned state")
     p.add_argument("--hualex", action="store_true", help="the two-link HUALEX study (Table 2 / Fig. 11) instead")
     p.add_argument("--model-error", type=float, default=None, metavar="E", help="--hualex: model error (default 0.2); Table 1 fixes its own")
     p.add_argument("--cycles", type=int, default=None, metavar="N", help="--hualex: gait cycles per run (default 12)")
@@ -106,7 +107,7 @@ def report(doc: dict) -> str:
         elif steady >= paper_ratio:
             verdict = (
                 f"paper's {paper_ratio:.1f}x reached after learning ({steady:.1f}x), not over the whole run ({whole:.2f}x): "
-                "the first gait cycle runs on the pre-trained nominal, before anything is learned"
+                "the first gait cycle runs before anything is learned (the robust predictor replays the pilot there: 2x)"
             )
         else:
             verdict = (
@@ -141,9 +142,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"\r[{'#' * int(30 * frac):<30}] {done}/{total} runs, {time.perf_counter() - t0:5.1f} s", end="", file=sys.stderr, flush=True)
 
     doc = reproduce(args.accel, args.jobs, bar)
+    if args.warm_start:
+        from sim.warm_start import warm_table1
+
+        doc["warm_start"] = warm_table1(args.accel)
     doc["wall_seconds"] = time.perf_counter() - t0
     print(file=sys.stderr)
     print(report(doc))
+    for w in doc.get("warm_start", []):
+        print(f"warm start, {w['name']}: SAC/MIP rmse whole run {w['ratio_whole_warm']:.1f} warm vs {w['ratio_whole_cold']:.2f} cold; steady {w['ratio_steady_warm']:.1f} warm")
     print(f"\n{doc['wall_seconds']:.1f} s wall")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=("paper", "rig_like"), default="paper", help="1dof: simulated leg as serve's presets (default paper)")
     p.add_argument("--model-error", type=float, default=0.0, metavar="E", help="J_hat = (1-E) J, B_hat = (1-E) B; E in [0, 1)")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
-    p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
+    p.add_argument("--predictor", choices=PREDICTOR_MODES, default="robust", help="robust (default), ilc (anticipating DMP) or paper")
     p.add_argument("--accel", choices=ACCEL_MODES, default="measured", help="acceleration source of eq. 7 (default measured)")
     p.add_argument("--speed", type=float, default=1.0, metavar="V", help="two-link: walking speed in m/s")
     from console.two_link_cmd import add_two_link_arguments
@@ -34,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
     p.add_argument("--csv", required=True, metavar="PATH", help="per-tick CSV; PATH.json gets every parameter")
     p.add_argument("--rrd", metavar="PATH", help="also write a Rerun recording")
+    p.add_argument("--warm-start", metavar="PATH", help="1dof, robust predictor: start from a state learned in an earlier trial (same pilot, leg, preset)")
+    p.add_argument("--warm-start-out", metavar="PATH", help="1dof, robust predictor: write the learned state at the end of the trial")
     p.add_argument(
         "--set",
         action="append",
@@ -76,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
             limits=o.get("limits"),
             dmp=o.get("dmp"),
         )
+        meta = _warm_start(args, engine, o)
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -93,8 +96,9 @@ def run(args: argparse.Namespace) -> int:
         "controller": args.controller,
         "preset": args.preset,
         "overrides": list(args.set),
+        "warm_start": args.warm_start,
         "predictor": engine.predictor.params.to_dict(),
-        "dmp": engine.predictor.dmp_params.to_dict(),
+        "dmp": engine.predictor.dmp_params.to_dict() if hasattr(engine.predictor, "dmp_params") else None,
         "accel": engine.controller.accel_params.to_dict(),
         "model": engine.controller.model.to_dict(),
         "model_error": args.model_error,
@@ -112,6 +116,12 @@ def run(args: argparse.Namespace) -> int:
         "cycles": m["cycles"],
     }
     Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2))
+    if args.warm_start_out:
+        from backend.control.robust import write_state_file
+
+        write_state_file(args.warm_start_out, engine.predictor.to_state(meta))
+        sidecar["warm_start_out"] = args.warm_start_out
+        Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2))
     if args.rrd:
         from console.offline_rrd import write_rrd
 
@@ -125,6 +135,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: the trial ended in fault {engine.safety.fault}: {engine.safety.fault_detail}", file=sys.stderr)
         return 1
     return 0
+
+
+def _warm_start(args: argparse.Namespace, engine, o: dict) -> dict | None:
+    """Load ``--warm-start`` into the predictor (refusing a mismatched file); the meta a saved state names."""
+    if not (args.warm_start or args.warm_start_out):
+        return None
+    from sim.leg import LegParams
+    from sim.warm_start import trial_meta
+
+    if not hasattr(engine.predictor, "to_state"):
+        raise ParameterError("--predictor", engine.predictor.params.mode, "'robust' with --warm-start / --warm-start-out")
+    meta = trial_meta(pilot=o["pilot"], leg=o.get("leg") or LegParams(), preset=args.preset)
+    if args.warm_start:
+        from backend.control.robust import read_state_file
+
+        engine.predictor.from_state(read_state_file(args.warm_start), expect_meta=meta)
+    return meta
 
 
 def _progress(duration: float, dt: float):

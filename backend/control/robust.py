@@ -43,7 +43,7 @@ from ..params import ParameterError
 from ..types import PlantState, Prediction
 from .phase import PhaseEstimator, PhaseParams
 
-__all__ = ["RobustPredictor", "STATE_FORMAT", "STATE_VERSION"]
+__all__ = ["RobustPredictor", "STATE_FORMAT", "STATE_VERSION", "read_state_file", "write_state_file"]
 
 TWO_PI = 2.0 * math.pi
 STATE_FORMAT = "mipexo-predictor-state"
@@ -293,3 +293,23 @@ class _LeadJob:
         e_max = float(np.max(np.abs(np.fft.irfft(Eq, M))))
         _ = omega
         return {"spec": spec, "mean": mean, "power": power, "e_max": e_max, "seconds": time.perf_counter() - t0}
+
+
+def write_state_file(path, state: dict) -> None:
+    """Write a predictor state (``to_state()``) as JSON (not on the control thread: it touches the disk)."""
+    import json
+    from pathlib import Path
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(state, indent=1))
+
+
+def read_state_file(path) -> dict:
+    """Read a predictor state file; an unreadable or non-JSON file raises ParameterError naming it."""
+    import json
+    from pathlib import Path
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise ParameterError("warm-start", str(path), f"a readable {STATE_FORMAT!r} JSON file", str(exc)) from None
