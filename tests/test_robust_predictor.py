@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -140,3 +141,28 @@ def test_the_phase_relocks_on_a_frequency_step():
         est.step(k * dt, dt, k in reports)
     assert est.omega == pytest.approx(2 * math.pi / 0.6, rel=1e-3)
     assert est.relocks >= 1 and est.confident
+
+
+# -- warm start -------------------------------------------------------------------------------------
+def test_warm_start_round_trips_through_a_file_and_a_mismatch_is_refused(tmp_path, capsys):
+    from console.cli import main
+
+    ws = tmp_path / "ws.json"
+    args = ["simulate", "--duration", "6", "--set", "pilot.period=1.0005"]
+    assert main([*args, "--csv", str(tmp_path / "a.csv"), "--warm-start-out", str(ws)]) == 0
+    state = json.loads(ws.read_text())
+    assert state["format"] == "mipexo-predictor-state" and state["version"] == 1
+    assert state["meta"]["pilot"]["kind"] == "sine" and state["meta"]["preset"] == "paper"
+    assert main([*args, "--csv", str(tmp_path / "b.csv"), "--warm-start", str(ws)]) == 0
+    cold = json.loads((tmp_path / "a.csv.json").read_text())["cycles"]
+    warm = json.loads((tmp_path / "b.csv.json").read_text())["cycles"]
+    assert warm[0]["rmse"] < 0.2 * cold[0]["rmse"]  # the first cycle already has the lead
+    capsys.readouterr()
+    assert main(["simulate", "--duration", "2", "--set", "pilot.period=1.2", "--csv", str(tmp_path / "c.csv"), "--warm-start", str(ws)]) == 2
+    assert "warm-start.meta.pilot" in capsys.readouterr().err
+    assert main(["simulate", "--duration", "2", "--set", "pilot.period=1.0005", "--preset", "rig_like", "--csv", str(tmp_path / "c.csv"), "--warm-start", str(ws)]) == 2
+    assert "warm-start.meta.leg" in capsys.readouterr().err
+    state["version"] = 99
+    ws.write_text(json.dumps(state))
+    assert main([*args, "--csv", str(tmp_path / "c.csv"), "--warm-start", str(ws)]) == 2
+    assert "warm-start.version" in capsys.readouterr().err

@@ -13,7 +13,7 @@
   learned once per cycle of the *estimated* phase by a Q-filtered, repeatability-
   scheduled iterative-learning update (docs/ROBUSTNESS.md derives it):
 
-      D_{n+1,k} = D^applied_{n,k} + L rho_k E_{n,k}      (k <= n_harmonics; 0 above: the Q-filter)
+      D_{n+1,k} = D^applied_{n,k} + L rho_k E_{n,k}      (k <= min(n_harmonics, q_cutoff_hz T); 0 above: the Q-filter)
 
   E_n,k: harmonic k of the cycle's error, from tau_h on the phase grid (sub-tick
   linear interpolation of each tick's phase); D^applied: the lead actually
@@ -286,10 +286,12 @@ class _LeadJob:
         power = (1.0 - b) * self.power + b * (E.real**2 + E.imag**2)
         rho = (mean.real**2 + mean.imag**2) / np.maximum(power, 1e-300)
         rho = np.where(power > 0, rho, 1.0)
+        # the Q-filter: harmonics up to n_harmonics and q_cutoff_hz (above, the loop's phase is not known well enough)
+        kq = max(1, min(p.n_harmonics, int(p.q_cutoff_hz * period)))
         spec = D + self.L * rho * E
-        spec[p.n_harmonics + 1 :] = 0.0
+        spec[kq + 1 :] = 0.0
         Eq = E.copy()
-        Eq[p.n_harmonics + 1 :] = 0.0
+        Eq[kq + 1 :] = 0.0
         e_max = float(np.max(np.abs(np.fft.irfft(Eq, M))))
         _ = omega
         return {"spec": spec, "mean": mean, "power": power, "e_max": e_max, "seconds": time.perf_counter() - t0}
