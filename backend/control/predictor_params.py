@@ -49,5 +49,6 @@ class PredictorParams(Validated):
     coherence_rate: float = param(0.5, lo=0.0, hi=1.0, lo_open=True, doc="robust: weight of the newest cycle in the per-harmonic repeatability rho_k")
     q_cutoff_hz: float = param(8.0, lo=0.1, hi=500.0, unit="Hz", doc="robust: Q-filter, learn only harmonics of the cycle up to this frequency (and n_harmonics)")
     now_gain: float = param(1.0, lo=0.0, hi=1.0, doc="robust: weight g of the pilot's lead now, e_hat, in the prediction (1: all of it)")
+    now_gain_schedule: bool = param(False, doc="robust: scale g by the gait-locked fraction of the measured tau_h power (broadband noise lowers it; off: it also drops once learning has removed the gait-locked part)")
     lead_gate_k: float = param(3.0, lo=0.0, hi=100.0, doc="robust: gate the lead when |e_hat| exceeds this many times the last cycle's largest error ...")
     lead_gate_floor: float = param(1e-5, lo=0.0, hi=1.0, unit="rad", doc="robust: ... plus this floor")

@@ -88,6 +88,7 @@ class RobustPredictor:
         self._mean = np.zeros(M // 2 + 1, dtype=complex)  # <E_k>
         self._power = np.zeros(M // 2 + 1)  # <|E_k|^2>
         self._e_max = math.inf
+        self._g = p.now_gain
         omega = None
         if self._initial is not None:
             st = self._initial
@@ -167,7 +168,7 @@ class RobustPredictor:
                 d = od[i] + fr * (od[i + 1] - od[i]) + m * (d - od[i] - fr * (od[i + 1] - od[i]))
                 dd = odd[i] + fr * (odd[i + 1] - odd[i]) + m * (dd - odd[i] - fr * (odd[i + 1] - odd[i]))
         if not ok:  # nothing tells where the pilot is: SAC
-            self._buf.append((ph.phi, math.nan, 0.0))
+            self._buf.append((ph.phi, math.nan, 0.0, math.nan))
             return Prediction(phi=ph.phi % TWO_PI, omega=ph.omega, theta_hat=state.theta, dtheta_hat=state.dtheta, authority=0.0)
         # the lead gate
         a = self._a
@@ -181,8 +182,8 @@ class RobustPredictor:
         self.authority_sum += a
         self.ticks += 1
         lead = a * d
-        self._buf.append((ph.phi, e, lead))
-        g = p.now_gain
+        self._buf.append((ph.phi, e, lead, state.tau_h))
+        g = self._g
         return Prediction(
             phi=ph.phi % TWO_PI, omega=ph.omega, theta_hat=state.theta + g * e + lead,
             dtheta_hat=state.dtheta + g * de + a * ph.omega * dd, authority=1.0,
@@ -208,6 +209,8 @@ class RobustPredictor:
             return
         self._spec, self._mean, self._power = res["spec"], res["mean"], res["power"]
         self._e_max = res["e_max"]
+        if self.params.now_gain_schedule:
+            self._g = self.params.now_gain * (self._g + 0.5 * (res["gait_fraction"] - self._g))
         blend = int(self.params.changeover * TWO_PI / max(self.phase.omega, 1e-3) / self.dt)
         self._set_tables(self._spec, blend=blend)
         self.cycles_learned += 1
@@ -293,8 +296,17 @@ class _LeadJob:
         Eq = E.copy()
         Eq[kq + 1 :] = 0.0
         e_max = float(np.max(np.abs(np.fft.irfft(Eq, M))))
+        # how much of the cycle's interaction torque is gait-locked (harmonics up to kq) rather than broadband
+        tau = data[3]
+        if np.any(np.isnan(tau)):
+            frac = 1.0
+        else:
+            Tk = np.fft.rfft(tau - tau.mean())[1 : kq + 1]
+            p_gait = 2.0 * float(np.sum(Tk.real**2 + Tk.imag**2)) / n**2
+            p_all = float(np.var(tau))
+            frac = min(1.0, p_gait / p_all) if p_all > 0 else 1.0
         _ = omega
-        return {"spec": spec, "mean": mean, "power": power, "e_max": e_max, "seconds": time.perf_counter() - t0}
+        return {"spec": spec, "mean": mean, "power": power, "e_max": e_max, "gait_fraction": frac, "seconds": time.perf_counter() - t0}
 
 
 def write_state_file(path, state: dict) -> None:
