@@ -77,6 +77,7 @@ class RobustPredictor:
         )
         self._M = p.grid
         self._grid = np.arange(self._M) * (TWO_PI / self._M)
+        self._cap = int(math.ceil(p.max_period / self.dt)) + 2  # an over-long cycle is not learned from
         self._initial: dict | None = None
         self.reset()
 
@@ -182,7 +183,8 @@ class RobustPredictor:
         self.authority_sum += a
         self.ticks += 1
         lead = a * d
-        self._buf.append((ph.phi, e, lead, state.tau_h))
+        if len(self._buf) < self._cap:
+            self._buf.append((ph.phi, e, lead, state.tau_h))
         g = self._g
         return Prediction(
             phi=ph.phi % TWO_PI, omega=ph.omega, theta_hat=state.theta + g * e + lead,
