@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("console.commands.bench", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
     "replay": ("console.commands.replay", "open a recorded .rrd in the Rerun viewer"),
     "rig-emulator": ("console.commands.rig_emulator", "run the simulated leg behind the CAN protocol"),
+    "trials": ("console.catalog.trials_cmd", "the trial catalogue: list, show, export (CSV/Parquet), report"),
+    "subjects": ("console.catalog.subjects_cmd", "the subjects of the trial catalogue: list, add, show, update"),
 }
 
 

@@ -106,3 +106,5 @@ class ViewFrames:
         if not st["engine_alive"]:
             lines.insert(0, "**ENGINE PROCESS NOT RUNNING**")
         self.status_md.content = "  \n".join(lines)
+        if getattr(self, "catalog_gui", None) is not None:  # session, presets, warm/cold predictor
+            self.catalog_gui.refresh()
