@@ -21,6 +21,7 @@ from backend.types import Command, PlantState
 
 from . import dynamics as _dyn
 from .leg import LegParams
+from .sensing import GaitEventSensor
 
 __all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing", "delayed"]
 
@@ -52,7 +53,11 @@ class SensorParams(Validated):
     torque_noise: float = param(0.0, lo=0.0, hi=10.0, unit="N·m", doc="std of white noise on the measured interaction torque")
     delay_ticks: int = param(0, lo=0, hi=20, doc="measurement delay in control ticks (bus + filtering)")
     torque_limit: float = param(0.0, lo=0.0, hi=1000.0, unit="N·m", doc="actuator saturation |tau| (0: none); saturated ticks are counted")
-    seed: int = param(0, lo=0, hi=2**31 - 1, doc="noise seed")
+    seed: int = param(0, lo=0, hi=2**31 - 1, doc="noise seed (also of the gait-event draws, sim.sensing)")
+    event_delay: float = param(0.0, lo=0.0, hi=0.2, unit="s", doc="heel-strike reports come this late (sim.sensing; rhythmic pilots)")
+    event_jitter: float = param(0.0, lo=0.0, hi=0.2, unit="s", doc="plus a uniform late-only delay in [0, event_jitter] per heel strike")
+    event_miss: float = param(0.0, lo=0.0, hi=0.5, doc="probability that a heel strike is not reported")
+    event_spurious: float = param(0.0, lo=0.0, hi=0.5, doc="probability per heel strike of one false report 15-85 % of a cycle later")
 
 
 @dataclass(slots=True)
@@ -134,6 +139,9 @@ class SimPlant:
         n = self.n_joints
         self._tau = 0.0 if n == 1 else dyn.model_tau((0.0,) * n)
         self._cycle = 0
+        self._events = GaitEventSensor.from_sensors(self.sensors)
+        if not hasattr(self.pilot, "contact"):
+            self._events.reset(0.0, self.pilot.phase(0.0))
         self._first = True
         self._stance = False
         self._rng = np.random.default_rng(self.sensors.seed)
@@ -203,11 +211,8 @@ class SimPlant:
             self._first = False
             self._stance = stance
             return event, stance
-        cycle = math.floor(pilot.phase(t) / (2.0 * math.pi) + 1e-9)
-        event = 1 if (t == 0.0 or cycle > self._cycle) else 0
-        if cycle > self._cycle:
-            self._cycle = cycle
-        return event, False
+        # the pilot's own phase crossing a multiple of 2 pi, as a plantar sensor reports it (sim.sensing)
+        return self._events.update(t, pilot.phase(t)), False
 
     # -- sensors ---------------------------------------------------------
     def _measure(self, xh, vh) -> PlantState:

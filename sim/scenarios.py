@@ -17,10 +17,10 @@ import numpy as np
 from backend.control import (
     AccelParams,
     DmpParams,
-    DmpPredictor,
     LegModel,
     MipController,
     PredictorParams,
+    predictor_for,
 )
 from backend.engine import Engine
 from backend.gains import Gains, GainStore
@@ -44,7 +44,7 @@ TickLog = TrialLog
 def build_engine(
     *,
     controller: str = "mip",
-    predictor: str | PredictorParams | tuple = "ilc",
+    predictor: str | PredictorParams | tuple | None = None,
     accel: str | AccelParams = "measured",
     pilot=None,
     model_error: float | None = None,
@@ -65,8 +65,8 @@ def build_engine(
 
     Args:
         controller: "mip" or "sac".
-        predictor: "ilc" (default, anticipating) or "paper", or full PredictorParams
-            (N > 1 joints: one for all or one per joint).
+        predictor: "robust" (default of the 1-DOF leg), "ilc" (default of N > 1 joints)
+            or "paper", or full PredictorParams (N > 1 joints: one for all or one per joint).
         accel: "measured" (default) or "implicit" (simulation only), or AccelParams.
         pilot: a pilot name the leg accepts ("sine", "multi"; "gait") or a pilot
             object (for the simulated plant); default: the leg's first.
@@ -91,11 +91,13 @@ def build_engine(
         pilot_obj = spec.make_pilot(pilot, speed=speed) if pilot is None or isinstance(pilot, str) else pilot
         plant = SimPlant(pilot_obj, params, sensors, dt=dt, substeps=substeps, dynamics=spec.dynamics)
     accel_p = AccelParams(source=accel) if isinstance(accel, str) else accel
+    if predictor is None:
+        predictor = "robust" if spec.chains == 0 else "ilc"
     if spec.chains == 0:
         pred_p = PredictorParams(mode=predictor) if isinstance(predictor, str) else predictor
         model = LegModel.with_error(params.J, params.B, params.mgl, e)
         ctrl = MipController(model, mode=controller, accel=accel_p, dt=plant.dt, plant_J=params.J, plant_B=params.B)
-        pred = DmpPredictor(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
+        pred = predictor_for(pred_p, dmp, dt=plant.dt, learn_async=learn_async)
     else:
         ctrl, pred = _compose_joints(spec, params, plant, controller=controller, predictor=predictor, accel=accel_p, model_error=e, dmp=dmp, learn_async=learn_async, pretrain_speed=pretrain_speed)
     return Engine(plant, ctrl, pred, gains=gains, safety=Safety(limits), sink=sink)
