@@ -156,8 +156,22 @@ def test_open_in_rerun_web_viewer(page, console, browser):
     link.viewer.stop()
 
 
+def test_page_adds_a_subject_and_starts_a_session(page, console):
+    _, _, api, link, _ = console
+    page.fill("#s-code", "S03")
+    page.click("#s-add")
+    page.wait_for_function("() => document.getElementById('s-msg').textContent === 'subject added'")
+    assert page.locator("#s-subject").input_value() == "S03"
+    page.fill("#s-operator", "op1")
+    page.click("#s-start")
+    page.wait_for_function("() => document.getElementById('active-session').textContent.includes('S03')")
+    s = httpx.get(api.url + f"/api/sessions/{link.active_session}").json()
+    assert s["subject"] == "S03" and s["operator"] == "op1"
+    assert "S03" in page.locator("#f-subject").inner_text()
+
+
 def test_view_saves_a_gain_preset(console, browser):
-    rt, view, api, _, _ = console
+    rt, view, api, link, _ = console
     pg = browser.new_page()
     pg.goto(view.url)
     pg.get_by_text("Save gains as preset").first.wait_for(timeout=60_000)
@@ -173,6 +187,6 @@ def test_view_saves_a_gain_preset(console, browser):
         time.sleep(0.1)
     assert "from-view" in names
     p = httpx.get(api.url + "/api/presets/from-view").json()
-    assert p["gains"] == rt.gains.current.to_dict() and p["source"] == "viser" and p["subject"] == "S02"
+    assert p["gains"] == rt.gains.current.to_dict() and p["source"] == "viser" and p["subject"] == link.catalog.session(link.active_session)["subject"]
     pg.get_by_text("predictor").first.wait_for(timeout=10_000)
     pg.close()

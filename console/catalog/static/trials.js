@@ -93,6 +93,9 @@ async function loadChoices() {
     const st = await api("/api/catalog");
     $("catalog-status").textContent = st.ok ? `${st.path} · schema v${st.schema_version}` + (st.recovered && st.recovered.length ? ` · ${st.recovered.length} interrupted trial(s) recovered` : "") : "catalogue unavailable: " + st.error;
     const subs = await api("/api/subjects"), sess = await api("/api/sessions");
+    const act = sess.find(x => x.id === st.active_session);
+    $("active-session").textContent = act ? `session #${act.id} · ${act.subject || "no subject"} · ${act.date}${act.operator ? " · " + act.operator : ""}` : "no session";
+    $("s-subject").replaceChildren(...subs.map(s => new Option(s.code, s.code)));
     $("f-subject").replaceChildren(new Option("all", ""), ...subs.map(s => new Option(s.code + (s.name ? " · " + s.name : ""), s.code)));
     $("f-session").replaceChildren(new Option("all", ""), ...sess.map(s => new Option(`#${s.id} ${s.date} ${s.subject || ""} ${s.operator || ""}`.trim(), s.id)));
   } catch (e) { $("catalog-status").textContent = "catalogue: " + e.message; }
@@ -180,5 +183,15 @@ $("d-open-rerun").onclick = async () => {
         const a = $("d-rerun-link"); a.href = r.url; a.hidden = false; a.textContent = "Rerun web viewer ↗"; $("d-rerun-msg").textContent = "";
         window.open(r.url, "_blank"); }
   catch (e) { $("d-rerun-msg").textContent = e.message; }
+};
+$("s-add").onclick = async () => {
+  try { await api("/api/subjects", {method: "POST", headers: {"content-type": "application/json"}, body: JSON.stringify({code: $("s-code").value})});
+        await loadChoices(); $("s-subject").value = $("s-code").value; $("s-msg").textContent = "subject added"; }
+  catch (e) { $("s-msg").textContent = e.message; }
+};
+$("s-start").onclick = async () => {
+  try { await api("/api/sessions", {method: "POST", headers: {"content-type": "application/json"}, body: JSON.stringify({subject: $("s-subject").value || null, operator: $("s-operator").value})});
+        await loadChoices(); $("s-msg").textContent = "session started"; }
+  catch (e) { $("s-msg").textContent = e.message; }
 };
 loadChoices().then(load);
