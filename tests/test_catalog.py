@@ -260,3 +260,18 @@ def test_simulate_files_its_run_in_a_catalogue(tmp_path):
         assert kinds == ["other", "other", "rrd"]
         # the run's own figures agree with the figures of its recording
         assert trial_metrics(read_trial(tmp_path / "r.rrd"))["rmse"] == pytest.approx(t["rmse"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_reproduce_files_every_run(tmp_path):
+    db, js = tmp_path / "lab.sqlite", tmp_path / "t1.json"
+    out = subprocess.run([sys.executable, "-m", "console", "reproduce", "--json", str(js), "--catalog", str(db)], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(js.read_text())
+    with Catalog(db) as c:
+        rows = c.trials(sort="id")
+        assert len(rows) == 3 * len(doc["conditions"]) and {r["origin"] for r in rows} == {"reproduce"}
+        for cond in doc["conditions"]:
+            mine = {r["meta"]["run"]: r for r in rows if r["meta"]["condition"] == cond["name"]}
+            assert mine["sac"]["controller"] == "sac" and mine["mip_paper"]["predictor"] == "paper"
+            assert mine["sac"]["rmse"] / mine["mip"]["rmse"] == pytest.approx(cond["results"]["sac"]["rmse"] / cond["results"]["mip"]["rmse"], rel=1e-12)

@@ -1,4 +1,4 @@
-"""Offline runs in the catalogue: ``mipexo simulate --catalog PATH`` files its trial (origin ``simulate``).
+"""Offline runs in the catalogue: ``mipexo simulate|reproduce --catalog PATH`` file their trials (origin ``simulate``, ``reproduce``).
 
 The row is written once, finished (status ``done``), with the run's own metrics
 (:func:`sim.scenarios.metrics` of the simulated ticks) and its files (CSV, JSON
@@ -40,7 +40,7 @@ def file_offline_trial(
         files: kind -> path (kinds of :data:`console.catalog._schema.FILE_KINDS`; ``other`` for CSV/JSON).
     """
     now = time.time()
-    tid = f"{time.strftime('%Y%m%d-%H%M%S', time.localtime(now))}-{origin}-{controller}-{secrets.token_hex(2)}"
+    tid = f"{time.strftime('%Y%m%d-%H%M%S', time.localtime(now))}-{origin}-{controller}-{secrets.token_hex(3)}"
     with Catalog(path) as cat:
         cat.begin_trial(
             tid,

@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hualex", action="store_true", help="the two-link HUALEX study (Table 2 / Fig. 11) instead")
     p.add_argument("--model-error", type=float, default=None, metavar="E", help="--hualex: model error (default 0.2); Table 1 fixes its own")
     p.add_argument("--cycles", type=int, default=None, metavar="N", help="--hualex: gait cycles per run (default 12)")
+    p.add_argument("--catalog", metavar="PATH", help="also file every run in this trial catalogue (origin reproduce; Table 1 only)")
 
 
 def _one(cond_index: int, key: str, controller: str, predictor: str, accel: str) -> tuple[int, str, dict]:
@@ -130,6 +131,9 @@ def run(args: argparse.Namespace) -> int:
     if args.hualex:
         from console.commands.two_link import reproduce_hualex
 
+        if getattr(args, "catalog", None):
+            print("error: --catalog files Table 1's runs only (the two-link study is not filed yet: docs/CATALOG.md)", file=sys.stderr)
+            return 2
         return reproduce_hualex(args)
     if args.model_error is not None or args.cycles is not None:
         print("error: --model-error and --cycles apply to --hualex only (Table 1 fixes its conditions)", file=sys.stderr)
@@ -148,4 +152,13 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(doc, indent=2))
+    if getattr(args, "catalog", None):
+        from backend.gains import Gains
+        from console.catalog._offline import file_offline_trial
+
+        for c in doc["conditions"]:
+            for key, controller, predictor in RUNS:
+                m = c["results"][key]
+                file_offline_trial(args.catalog, origin="reproduce", controller=controller, pilot=c["pilot"], predictor=predictor, leg="1dof", rate=1000.0, ticks=int(round(c["duration"] * 1000.0)), gains=Gains().to_dict(), metrics=m, files={"json": args.json}, fault=m.get("fault"), meta={"condition": c["name"], "run": key, "model_error": c["model_error"], "accel": doc["accel"]})
+        print(f"{len(doc['conditions']) * len(RUNS)} runs filed in {args.catalog}")
     return 0
