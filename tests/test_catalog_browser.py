@@ -76,19 +76,33 @@ def _ids(page) -> list[str]:
     return page.locator("#trials tbody tr[data-id]").evaluate_all("rows => rows.map(r => r.dataset.id)")
 
 
+def _wait_ids(page, want: list[str]) -> None:
+    """Until the table shows exactly ``want`` (a filter's fetch may still be on its way)."""
+    page.wait_for_function("want => JSON.stringify([...document.querySelectorAll('#trials tbody tr[data-id]')].map(r => r.dataset.id).sort()) === JSON.stringify(want)", arg=sorted(want), timeout=20_000)
+
+
 def test_page_lists_and_filters(page, console):
     _, _, _, _, ids = console
     assert sorted(_ids(page)) == sorted(ids.values())
     assert page.locator(f"tr[data-id='{ids['mip']}'] td[data-key='status']").inner_text() == "done"
     page.select_option("#f-subject", "S01")
-    page.wait_for_function("() => document.querySelectorAll('#trials tbody tr[data-id]').length === 1")
-    assert _ids(page) == [ids["mip"]]
+    _wait_ids(page, [ids["mip"]])
     page.select_option("#f-subject", "")
+    _wait_ids(page, list(ids.values()))
     page.select_option("#f-controller", "sac")
-    page.wait_for_function("() => document.querySelectorAll('#trials tbody tr[data-id]').length === 1")
-    assert _ids(page) == [ids["sac"]]
+    _wait_ids(page, [ids["sac"]])
     page.select_option("#f-controller", "")
-    page.wait_for_function("() => document.querySelectorAll('#trials tbody tr[data-id]').length === 2")
+    _wait_ids(page, list(ids.values()))
+    page.fill("#f-date", time.strftime("%Y-%m-%d"))
+    page.dispatch_event("#f-date", "change")
+    _wait_ids(page, list(ids.values()))
+    page.fill("#f-date", "2001-01-01")
+    page.dispatch_event("#f-date", "change")
+    _wait_ids(page, [])
+    assert page.locator("#empty").is_visible()
+    page.fill("#f-date", "")
+    page.dispatch_event("#f-date", "change")
+    _wait_ids(page, list(ids.values()))
 
 
 def test_sort_by_a_metric(page, console):

@@ -174,7 +174,7 @@ $("f-desc").onchange = render;
 for (const f of ["f-subject", "f-session", "f-date", "f-controller", "f-status"]) $(f).onchange = load;
 $("d-notes-save").onclick = async () => {
   try { await api(`/api/trials/${encodeURIComponent(current)}/notes`, {method: "PUT", headers: {"content-type": "application/json"}, body: JSON.stringify({notes: $("d-notes").value})});
-        $("d-notes-msg").textContent = "saved"; await load(); }
+        await load(); $("d-notes-msg").textContent = "saved"; }
   catch (e) { $("d-notes-msg").textContent = e.message; }
 };
 $("d-open-rerun").onclick = async () => {
