@@ -275,3 +275,28 @@ def test_reproduce_files_every_run(tmp_path):
             mine = {r["meta"]["run"]: r for r in rows if r["meta"]["condition"] == cond["name"]}
             assert mine["sac"]["controller"] == "sac" and mine["mip_paper"]["predictor"] == "paper"
             assert mine["sac"]["rmse"] / mine["mip"]["rmse"] == pytest.approx(cond["results"]["sac"]["rmse"] / cond["results"]["mip"]["rmse"], rel=1e-12)
+
+
+def test_live_link_waits_out_a_lock_and_reports_it(tmp_path):
+    """A catalogue locked by another process: the link's writes wait in its queue, the operator is told, nothing is lost."""
+    import threading
+    import time
+
+    from console.catalog import attach
+    from console.live.runtime import Runtime
+
+    rt = Runtime(recordings=tmp_path)  # not started: the link needs only its events
+    link = attach(rt)
+    link.catalog._db.execute("PRAGMA busy_timeout = 100")
+    other = sqlite3.connect(link.catalog.path, isolation_level=None, check_same_thread=False)
+    other.execute("BEGIN EXCLUSIVE")
+    release = threading.Timer(1.5, lambda: other.execute("ROLLBACK"))
+    release.start()
+    link.submit(lambda c: c.begin_trial("t-locked", controller="mip"))
+    assert link.sync(20.0)
+    release.join()
+    other.close()
+    texts = [e.text for e in rt.events if e.kind == "catalog"]
+    assert any("locked" in t for t in texts) and texts[-1] == "catalogue writable again"
+    assert link.catalog.trial("t-locked")["status"] == "running" and link.dropped == 0 and link.error is None
+    link.close()
