@@ -103,7 +103,7 @@ class Catalog(PresetsMixin):
     """
 
     def __init__(self, path: str | os.PathLike, *, timeout: float = 2.0) -> None:
-        self.path = Path(path)
+        self.path = Path(path).absolute()
         self._lock = threading.RLock()
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
