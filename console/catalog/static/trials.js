@@ -108,6 +108,8 @@ function timePlots(series, elA, elT, title) {
     {x: t, y: s.theta_hat, color: "#ff7f0e", label: "θ̂_h (predicted)", dash: "5 3"},
   ], {title: title + " angles", xlabel: "t (s)", ylabel: "rad"});
   linePlot(elT, [{x: t, y: s.tau_h, color: "#d62728", label: "τ_h"}], {title: title + " interaction torque", xlabel: "t (s)", ylabel: "N·m"});
+  const err = s.theta_h.map((v, i) => (v == null || s.theta[i] == null) ? null : v - s.theta[i]);
+  linePlot($("d-plot-err"), [{x: t, y: err, color: "#1f77b4", label: "θ_h − θ"}], {title: "tracking error", xlabel: "t (s)", ylabel: "rad"});
 }
 async function showTrial(id) {
   current = id; render();
