@@ -3,8 +3,9 @@
 A gait cycle runs from one gait event (``state/gait_event``, the heel strike;
 in simulation the pilot's own phase crossing) to the next; each cycle is
 resampled on a common phase grid of ``n`` points in [0, 1], so two trials of
-different cadence overlay cycle by cycle.  A trailing fragment shorter than
-half the previous cycle is not a cycle (as in :func:`sim.scenarios.metrics`).
+different cadence overlay cycle by cycle.  Only complete cycles count (the
+run's end is no heel strike: a trailing fragment stretched to a whole cycle
+would not overlay).
 For the two-link leg the 1-DOF names carry the hip.
 """
 
@@ -41,16 +42,11 @@ def time_series(data: TrialData, *, points: int = 800) -> dict:
 
 
 def cycle_bounds(data: TrialData) -> list[tuple[int, int]]:
-    """(first row, end row) of each complete gait cycle."""
+    """(first row, end row) of each gait cycle from one gait event to the next."""
     if data.n < 2 or "gait_event" not in data.columns:
         return []
     starts = list(np.flatnonzero(data.columns["gait_event"] > 0.5))
-    out = [(a, b) for a, b in zip(starts[:-1], starts[1:]) if b - a >= 2]
-    if starts and data.n - starts[-1] >= 2:
-        tail = (starts[-1], data.n)
-        if out and (tail[1] - tail[0]) >= 0.5 * (out[-1][1] - out[-1][0]):
-            out.append(tail)
-    return out
+    return [(a, b) for a, b in zip(starts[:-1], starts[1:]) if b - a >= 2]
 
 
 def cycle_curves(data: TrialData, *, n: int = 101) -> dict:

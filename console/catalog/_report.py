@@ -40,7 +40,7 @@ def _shade(k: int, n: int, base: tuple[int, int, int]) -> tuple[int, int, int]:
 
 
 def report_panels(data: TrialData) -> list[Panel]:
-    """The four panels of the report: angles(t), tau_h(t), error per cycle, tau_h per cycle."""
+    """The six panels of the report: angles(t), tau_h(t); angle, tau_h and error per gait cycle; per-cycle RMSE and RMS tau_h."""
     c = data.columns
     t = c.get("t", np.zeros(0))
     marks = _markers(data)
@@ -55,9 +55,16 @@ def report_panels(data: TrialData) -> list[Panel]:
     if cur["mean"]:
         err.append(Line(ph, f(cur["mean"]["error"]), (0, 0, 0), f"mean of {n} cycles", 2.0))
         tau.append(Line(ph, f(cur["mean"]["tau_h"]), (0, 0, 0), f"mean of {n} cycles", 2.0))
-    p3 = Panel("tracking error theta_h - theta per gait cycle (first light, last dark)", "gait phase", "rad", err)
+    ang = [Line(ph, f(cy["theta"]), _shade(k, n, BLUE), "", 1.0) for k, cy in enumerate(cur["cycles"]) if "theta" in cy]
+    if cur["mean"]:
+        ang.append(Line(ph, f(cur["mean"]["theta_h"]), GREY, "theta_h, mean", 2.0, True))
+    p3 = Panel("angle theta per gait cycle (first light, last dark)", "gait phase", "rad", ang)
     p4 = Panel("tau_h per gait cycle", "gait phase", "N m", tau)
-    return [p1, p2, p3, p4]
+    p5 = Panel("tracking error theta_h - theta per gait cycle", "gait phase", "rad", err)
+    k = np.arange(1, n + 1, dtype=float)
+    rms = lambda key: np.asarray([np.sqrt(np.nanmean(f(cy[key]) ** 2)) if key in cy else np.nan for cy in cur["cycles"]])  # noqa: E731
+    p6 = Panel("per cycle: RMSE (rad, x1000) and RMS tau_h (N m)", "gait cycle", "", [Line(k, 1e3 * rms("error"), BLUE, "RMSE x1000"), Line(k, rms("tau_h"), RED, "RMS tau_h")])
+    return [p1, p2, p3, p4, p5, p6]
 
 
 def _table(rows: list[tuple], head: tuple | None = None) -> str:
