@@ -20,6 +20,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "rig-emulator": ("console.commands.rig_emulator", "run the simulated leg behind the CAN protocol"),
     "trials": ("console.catalog.trials_cmd", "the trial catalogue: list, show, export (CSV/Parquet), report"),
     "subjects": ("console.catalog.subjects_cmd", "the subjects of the trial catalogue: list, add, show, update"),
+    "sweep": ("console.commands.sweep", "run a study's points (grid x random x seeds) on Dask into DIR/results.parquet"),
+    "tune": ("console.commands.tune", "tune gains with Optuna over a set of conditions, under safety constraints"),
+    "study": ("console.commands.study", "study tools: `study report DIR` draws a study's PNGs and one HTML page"),
 }
 
 
