@@ -1,6 +1,6 @@
 """One Rerun web viewer per console, serving a trial's recording (what ``mipexo replay --web`` runs).
 
-The viewer is the ``rerun`` command in its own process group
+The viewer is Rerun's viewer binary in its own process group
 (:func:`console.commands.replay.viewer_command`), bound to 127.0.0.1 on two free
 ports; opening another trial stops the previous viewer first.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import socket
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -53,10 +54,7 @@ class WebViewer:
             web, grpc = _free_port(), _free_port()
             cmd = viewer_command(str(readable), web=True, bind="127.0.0.1", web_port=web, grpc_port=grpc)
             env = dict(os.environ, BROWSER="true")  # the viewer must not open a browser of its own
-            try:
-                self.proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            except FileNotFoundError as exc:
-                raise RuntimeError("the `rerun` command is missing (pip install rerun-sdk)") from exc
+            self.proc = self._spawn(cmd, env)
             deadline = time.monotonic() + timeout
             while not (_listening(web) and _listening(grpc)):
                 if self.proc.poll() is not None or time.monotonic() > deadline:
@@ -66,6 +64,34 @@ class WebViewer:
             self.file = Path(path)
             self.url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp://127.0.0.1:{grpc}/proxy"
             return self.url
+
+    @staticmethod
+    def _spawn(cmd: list[str], env: dict) -> subprocess.Popen:
+        """Start the viewer from a thread that lives as long as it does: the kernel kills the viewer
+        (PR_SET_PDEATHSIG, as ``mipexo replay`` does) when that thread's process dies -- a killed
+        console leaves no viewer spinning a core -- and not when a short-lived request thread ends."""
+        from ..commands.replay import _die_with_parent
+
+        box: dict = {}
+        ready = threading.Event()
+
+        def run() -> None:
+            try:
+                box["proc"] = subprocess.Popen(
+                    cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                    preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+                )
+            except OSError as exc:
+                box["error"] = exc
+            ready.set()
+            if "proc" in box:
+                box["proc"].wait()
+
+        threading.Thread(target=run, name="mipexo-rerun-viewer", daemon=True).start()
+        ready.wait(10.0)
+        if "proc" not in box:
+            raise RuntimeError(f"the Rerun viewer could not be started: {box.get('error', 'timeout')} (pip install rerun-sdk)")
+        return box["proc"]
 
     def stop(self) -> None:
         with self._lock:
