@@ -76,19 +76,33 @@ def _ids(page) -> list[str]:
     return page.locator("#trials tbody tr[data-id]").evaluate_all("rows => rows.map(r => r.dataset.id)")
 
 
+def _wait_ids(page, want: list[str]) -> None:
+    """Until the table shows exactly ``want`` (a filter's fetch may still be on its way)."""
+    page.wait_for_function("want => JSON.stringify([...document.querySelectorAll('#trials tbody tr[data-id]')].map(r => r.dataset.id).sort()) === JSON.stringify(want)", arg=sorted(want), timeout=20_000)
+
+
 def test_page_lists_and_filters(page, console):
     _, _, _, _, ids = console
     assert sorted(_ids(page)) == sorted(ids.values())
     assert page.locator(f"tr[data-id='{ids['mip']}'] td[data-key='status']").inner_text() == "done"
     page.select_option("#f-subject", "S01")
-    page.wait_for_function("() => document.querySelectorAll('#trials tbody tr[data-id]').length === 1")
-    assert _ids(page) == [ids["mip"]]
+    _wait_ids(page, [ids["mip"]])
     page.select_option("#f-subject", "")
+    _wait_ids(page, list(ids.values()))
     page.select_option("#f-controller", "sac")
-    page.wait_for_function("() => document.querySelectorAll('#trials tbody tr[data-id]').length === 1")
-    assert _ids(page) == [ids["sac"]]
+    _wait_ids(page, [ids["sac"]])
     page.select_option("#f-controller", "")
-    page.wait_for_function("() => document.querySelectorAll('#trials tbody tr[data-id]').length === 2")
+    _wait_ids(page, list(ids.values()))
+    page.fill("#f-date", time.strftime("%Y-%m-%d"))
+    page.dispatch_event("#f-date", "change")
+    _wait_ids(page, list(ids.values()))
+    page.fill("#f-date", "2001-01-01")
+    page.dispatch_event("#f-date", "change")
+    _wait_ids(page, [])
+    assert page.locator("#empty").is_visible()
+    page.fill("#f-date", "")
+    page.dispatch_event("#f-date", "change")
+    _wait_ids(page, list(ids.values()))
 
 
 def test_sort_by_a_metric(page, console):
@@ -156,8 +170,22 @@ def test_open_in_rerun_web_viewer(page, console, browser):
     link.viewer.stop()
 
 
+def test_page_adds_a_subject_and_starts_a_session(page, console):
+    _, _, api, link, _ = console
+    page.fill("#s-code", "S03")
+    page.click("#s-add")
+    page.wait_for_function("() => document.getElementById('s-msg').textContent === 'subject added'")
+    assert page.locator("#s-subject").input_value() == "S03"
+    page.fill("#s-operator", "op1")
+    page.click("#s-start")
+    page.wait_for_function("() => document.getElementById('active-session').textContent.includes('S03')")
+    s = httpx.get(api.url + f"/api/sessions/{link.active_session}").json()
+    assert s["subject"] == "S03" and s["operator"] == "op1"
+    assert "S03" in page.locator("#f-subject").inner_text()
+
+
 def test_view_saves_a_gain_preset(console, browser):
-    rt, view, api, _, _ = console
+    rt, view, api, link, _ = console
     pg = browser.new_page()
     pg.goto(view.url)
     pg.get_by_text("Save gains as preset").first.wait_for(timeout=60_000)
@@ -173,6 +201,6 @@ def test_view_saves_a_gain_preset(console, browser):
         time.sleep(0.1)
     assert "from-view" in names
     p = httpx.get(api.url + "/api/presets/from-view").json()
-    assert p["gains"] == rt.gains.current.to_dict() and p["source"] == "viser" and p["subject"] == "S02"
+    assert p["gains"] == rt.gains.current.to_dict() and p["source"] == "viser" and p["subject"] == link.catalog.session(link.active_session)["subject"]
     pg.get_by_text("predictor").first.wait_for(timeout=10_000)
     pg.close()

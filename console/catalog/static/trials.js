@@ -93,6 +93,9 @@ async function loadChoices() {
     const st = await api("/api/catalog");
     $("catalog-status").textContent = st.ok ? `${st.path} · schema v${st.schema_version}` + (st.recovered && st.recovered.length ? ` · ${st.recovered.length} interrupted trial(s) recovered` : "") : "catalogue unavailable: " + st.error;
     const subs = await api("/api/subjects"), sess = await api("/api/sessions");
+    const act = sess.find(x => x.id === st.active_session);
+    $("active-session").textContent = act ? `session #${act.id} · ${act.subject || "no subject"} · ${act.date}${act.operator ? " · " + act.operator : ""}` : "no session";
+    $("s-subject").replaceChildren(...subs.map(s => new Option(s.code, s.code)));
     $("f-subject").replaceChildren(new Option("all", ""), ...subs.map(s => new Option(s.code + (s.name ? " · " + s.name : ""), s.code)));
     $("f-session").replaceChildren(new Option("all", ""), ...sess.map(s => new Option(`#${s.id} ${s.date} ${s.subject || ""} ${s.operator || ""}`.trim(), s.id)));
   } catch (e) { $("catalog-status").textContent = "catalogue: " + e.message; }
@@ -105,6 +108,8 @@ function timePlots(series, elA, elT, title) {
     {x: t, y: s.theta_hat, color: "#ff7f0e", label: "θ̂_h (predicted)", dash: "5 3"},
   ], {title: title + " angles", xlabel: "t (s)", ylabel: "rad"});
   linePlot(elT, [{x: t, y: s.tau_h, color: "#d62728", label: "τ_h"}], {title: title + " interaction torque", xlabel: "t (s)", ylabel: "N·m"});
+  const err = s.theta_h.map((v, i) => (v == null || s.theta[i] == null) ? null : v - s.theta[i]);
+  linePlot($("d-plot-err"), [{x: t, y: err, color: "#1f77b4", label: "θ_h − θ"}], {title: "tracking error", xlabel: "t (s)", ylabel: "rad"});
 }
 async function showTrial(id) {
   current = id; render();
@@ -171,7 +176,7 @@ $("f-desc").onchange = render;
 for (const f of ["f-subject", "f-session", "f-date", "f-controller", "f-status"]) $(f).onchange = load;
 $("d-notes-save").onclick = async () => {
   try { await api(`/api/trials/${encodeURIComponent(current)}/notes`, {method: "PUT", headers: {"content-type": "application/json"}, body: JSON.stringify({notes: $("d-notes").value})});
-        $("d-notes-msg").textContent = "saved"; await load(); }
+        await load(); $("d-notes-msg").textContent = "saved"; }
   catch (e) { $("d-notes-msg").textContent = e.message; }
 };
 $("d-open-rerun").onclick = async () => {
@@ -180,5 +185,15 @@ $("d-open-rerun").onclick = async () => {
         const a = $("d-rerun-link"); a.href = r.url; a.hidden = false; a.textContent = "Rerun web viewer ↗"; $("d-rerun-msg").textContent = "";
         window.open(r.url, "_blank"); }
   catch (e) { $("d-rerun-msg").textContent = e.message; }
+};
+$("s-add").onclick = async () => {
+  try { await api("/api/subjects", {method: "POST", headers: {"content-type": "application/json"}, body: JSON.stringify({code: $("s-code").value})});
+        await loadChoices(); $("s-subject").value = $("s-code").value; $("s-msg").textContent = "subject added"; }
+  catch (e) { $("s-msg").textContent = e.message; }
+};
+$("s-start").onclick = async () => {
+  try { await api("/api/sessions", {method: "POST", headers: {"content-type": "application/json"}, body: JSON.stringify({subject: $("s-subject").value || null, operator: $("s-operator").value})});
+        await loadChoices(); $("s-msg").textContent = "session started"; }
+  catch (e) { $("s-msg").textContent = e.message; }
 };
 loadChoices().then(load);
