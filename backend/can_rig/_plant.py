@@ -245,6 +245,12 @@ class CanPlant(CanPlantIO, CanPlantSession):
                     self._cond.wait(left)
         js, pilot, gait, hb = self._js, self._pilot, self._gait, self._rig_hb
         self._seen_js = js.seq if js is not None else 0  # also on a fault path below: the next read waits for a newer one
+        if js is not None and js.seq != self._consumed_js:  # missed_periods stays true on the fault paths too
+            self._consumed_js = js.seq
+            self._missed = 0
+        else:
+            self._missed += 1
+            self.max_missed = max(self.max_missed, self._missed)
         # faults the reader saw, most specific first
         err = self._bus_error
         if err is not None:
@@ -269,13 +275,8 @@ class CanPlant(CanPlantIO, CanPlantSession):
         rw.append(self._rej_window[-1])
         if c.reject_rate_limit and self._rate_sum >= c.reject_rate_limit:
             return self._problem(t, f"can_reject_rate: {self._rate_sum} frames rejected within {c.reject_rate_periods} periods, a sustained rate (last: {self._last_reject})", STATUS_BUS_ERROR)
-        # watchdogs
-        if js is not None and js.seq != self._consumed_js:
-            self._consumed_js = js.seq
-            self._missed = 0
-        else:
-            self._missed += 1
-            self.max_missed = max(self.max_missed, self._missed)
+        # watchdogs (missed periods counted above, on every path)
+        if self._missed:
             if self._missed >= c.watchdog_periods:
                 why = f" (last rejected: {self._last_reject})" if self._last_reject else ""
                 return self._problem(t, f"can_watchdog: no valid JointState for {self._missed} periods{why}", STATUS_STALE)

@@ -129,8 +129,8 @@ BASELINE_EMULATOR_ARGS = ("--transport", "remote-bridge", "--rt-priority", "0", 
 GAP_BINS = ((1, 1), (2, 2), (3, 3), (4, 4), (5, 9), (10, 19), (20, 10**9))
 
 
-def gap_histogram(missed) -> tuple[dict[str, int], int]:
-    """Runs of consecutive periods without a new valid JointState, from the per-tick ``missed_periods``: (counts by bin, longest)."""
+def _runs(missed) -> list[int]:
+    """Lengths of the runs of consecutive periods without a new valid JointState (from per-tick ``missed_periods``)."""
     runs = []
     prev = 0
     for m in missed:
@@ -139,6 +139,12 @@ def gap_histogram(missed) -> tuple[dict[str, int], int]:
         prev = m
     if prev > 0:
         runs.append(prev)
+    return runs
+
+
+def gap_histogram(missed) -> tuple[dict[str, int], int]:
+    """Runs of consecutive periods without a new valid JointState, from the per-tick ``missed_periods``: (counts by bin, longest)."""
+    runs = _runs(missed)
     hist = {(f"{lo}" if lo == hi else (f"{lo}-{hi}" if hi < 10**9 else f">={lo}")): sum(1 for r in runs if lo <= r <= hi) for lo, hi in GAP_BINS}
     return hist, max(runs, default=0)
 
@@ -175,7 +181,9 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
     (``python -m console.bench.can --live``), not from a test.  The plant has
     the default CanConfig (watchdog 5 periods) unless ``plant_options`` says
     otherwise; every CanFault the plant raises is counted (the engine latches
-    the first, then the plant raises once per episode).  The emulator runs
+    the first, then the plant raises once per episode, and the host's Fault
+    heartbeat latches the rig too: ``gaps_over_watchdog`` counts every gap
+    that would trip on its own).  The emulator runs
     leg ``preset`` and the controller models the same leg (the session
     refuses another), as the console does; the saturated ticks of the
     emulator's actuator and of Safety are reported beside those of the same
@@ -244,6 +252,7 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
             "host": (f"{rt.policy} {rt.priority}" if rt is not None else "SCHED_OTHER") + ("" if learn_fifo else ", learning worker SCHED_OTHER"),
             "watchdog_periods": plant.config.watchdog_periods,
             "trips": sum(trips.values()),
+            "gaps_over_watchdog": sum(1 for _ in _runs(missed) if _ >= plant.config.watchdog_periods),
             "trips_by_kind": trips,
             "first_trip_s": first_trip[0] if first_trip else None,
             "gaps": hist,
@@ -279,7 +288,7 @@ def format_live(r: dict) -> str:
     return (
         f"live over python-can-remote, {r['seconds']:g} s at 1 kHz, watchdog {r['watchdog_periods']} periods\n"
         f"  emulator: {r['emulator']}\n  host: {r['host']}\n"
-        f"  watchdog trips {r['trips']} {r['trips_by_kind']} (first at t = {r['first_trip_s']})\n"
+        f"  watchdog trips {r['trips']} {r['trips_by_kind']} (first at t = {r['first_trip_s']}); gaps of {r['watchdog_periods']}+ periods {r['gaps_over_watchdog']} (each would trip the watchdog; after the first the fault is latched on both sides)\n"
         f"  gaps (periods: count) {gaps}  longest {r['longest_gap']}\n"
         f"  round trip p50 {rt['p50_ms']:.3f} ms  p99 {rt['p99_ms']:.3f} ms  max {rt['max_ms']:.2f} ms (n={rt['n']})\n"
         f"  leg {r['preset']}: saturated ticks actuator {r['saturated']['actuator']}, safety {r['saturated']['safety']} (direct SimPlant, same trial: actuator {r['saturated_direct']['actuator']}, safety {r['saturated_direct']['safety']}); fault {r['fault']}\n"
