@@ -171,6 +171,38 @@ def _direct_saturation(preset_name: str, n: int) -> dict:
     return {"actuator": int(eng.plant.saturated_ticks), "safety": int(eng.safety.saturated_ticks), "fault": eng.safety.fault}
 
 
+def saturation_lockstep(seconds: float = 60.0, *, preset: str = "rig_like", emulator_preset: str | None = None) -> dict:
+    """A lockstep trial over CAN (``virtual``, command-clocked emulator) against the same trial on the direct SimPlant.
+
+    Saturated ticks of the actuator (the emulator's SimPlant) and of Safety
+    (``torque_max``) on both, and the fault if any.  ``emulator_preset``
+    other than ``preset`` reproduces the mismatch of the issue (the session
+    check is left out for it: ``expect_leg=None``).
+    """
+    from backend.can_rig import CanPlant
+    from sim.pilots import make_pilot
+    from sim.plant import SimPlant
+    from sim.rig_emulator import RigEmulator
+    from sim.rig_like import preset as leg_preset
+    from sim.scenarios import build_engine
+
+    m = _matched(preset)
+    emu_leg, emu_sensors = leg_preset(emulator_preset or preset)
+    n = int(round(seconds * 1000.0))
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    emu = RigEmulator(SimPlant(make_pilot("sine"), emu_leg, emu_sensors), channel=channel).start()
+    try:
+        plant = CanPlant(channel=channel, rx_wait=0.1, expect_leg=m["expect"] if emulator_preset in (None, preset) else None)
+        eng = build_engine(controller="mip", pilot="sine", plant=plant, leg=m["leg"], accel=m["accel"])
+        eng.start()
+        eng.run_lockstep(n)
+        eng.stop()
+        over_can = {"actuator": int(emu.plant.saturated_ticks), "safety": int(eng.safety.saturated_ticks), "fault": eng.safety.fault_detail or None}
+    finally:
+        emu.stop()
+    return {"seconds": seconds, "controller_leg": preset, "emulator_leg": emulator_preset or preset, "ticks": n, "over_can": over_can, "direct": _direct_saturation(preset, n)}
+
+
 def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (), plant_options: dict | None = None, rt_priority: int = 50, switch_interval: float = 5e-5, learn_fifo: bool = True, preset: str = "rig_like") -> dict:
     """The console engine's loop against the loopback emulator for ``seconds``; counts watchdog trips and gaps.
 
@@ -330,9 +362,14 @@ def main(argv: list[str] | None = None) -> int:  # pragma: no cover - a measurem
     p.add_argument("--emulator-arg", action="append", default=[], metavar="ARG", help="extra rig-emulator argument (repeatable)")
     p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="CanPlant option (JSON value), e.g. watchdog_periods=5")
     p.add_argument("--learn-other", action="store_true", help="--live with the learning worker at SCHED_OTHER instead of the control thread's SCHED_FIFO")
+    p.add_argument("--saturation", type=float, default=0.0, metavar="SECONDS", help="saturated ticks of a lockstep trial over CAN (virtual) on the matched leg and on the mismatched one, beside the direct SimPlant")
     p.add_argument("--json", default=None, help="also write the figures here")
     a = p.parse_args(argv)
-    if not a.live:
+    if a.saturation:
+        res = {"matched": saturation_lockstep(a.saturation), "mismatched": saturation_lockstep(a.saturation, emulator_preset="paper")}
+        for k, r in res.items():
+            print(f"{k}: controller {r['controller_leg']}, emulator {r['emulator_leg']}, {r['ticks']} ticks: over CAN actuator {r['over_can']['actuator']} / safety {r['over_can']['safety']} saturated (fault {r['over_can']['fault']}); direct actuator {r['direct']['actuator']} / safety {r['direct']['safety']}")
+    elif not a.live:
         res = run_can(argparse.Namespace(json=None))
     else:
         opts = {}
