@@ -194,6 +194,7 @@ class RemoteRigServer:
 
         self.server = RemoteServer(host, port)
         self.server.RequestHandlerClass = _Handler
+        self.server.handle_error = self._handle_error  # a client that hangs up mid-request: one line, not a traceback
         self.host = host
         self.port = int(self.server.server_address[1])
         self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1}, name="can-remote", daemon=True)
@@ -202,6 +203,12 @@ class RemoteRigServer:
     @property
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}/"
+
+    def _handle_error(self, request, client_address) -> None:
+        import sys
+
+        exc = sys.exc_info()[1]
+        self.emulator.events.append(f"connection from {client_address[0]}:{client_address[1]} failed: {type(exc).__name__}: {exc}")
 
     def close(self) -> None:
         self._closing.set()

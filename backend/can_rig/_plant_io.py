@@ -10,6 +10,7 @@ from typing import Any
 import can
 import numpy as np
 
+from ..safety import FAULT_CODES
 from ._codec import REJECT_KINDS
 from ._faults import HOST_STATE, CanFault, _Joint, group_rejects
 from ._log import CanLog
@@ -153,7 +154,10 @@ class CanPlantIO:
 
     def _send_heartbeat(self, state: str) -> None:
         self._tx_hb_alive = (self._tx_hb_alive + 1) & 0xF
-        self._send("HostHeartbeat", self.codec.encode("HostHeartbeat", {"State": HOST_STATE[state]}, self._tx_hb_alive))
+        code = 0
+        if state == "fault":  # the code of the plant's own fault (backend.safety.FAULT_CODES), else 255: the engine's, see the console
+            code = FAULT_CODES.get(self.last_fault.split(":", 1)[0], 255) if self._in_fault else 255
+        self._send("HostHeartbeat", self.codec.encode("HostHeartbeat", {"State": HOST_STATE[state], "FaultCode": code}, self._tx_hb_alive))
 
     def _on_message(self, msg: can.Message) -> None:
         """Reader thread: check one frame, then log it (rejected frames too: they are the evidence)."""
