@@ -230,3 +230,28 @@ def test_session_frames_match_the_dbc_bit_for_bit():
     assert s["LegDigest"].to_bytes(8, "little") == leg.digest
     assert s["LegInertia"] == pytest.approx(0.457) and s["TorqueLimit"] == pytest.approx(25.0)
     assert isinstance(db, cantools.database.can.Database)
+
+
+def test_the_console_builds_its_can_plant_for_its_own_leg_and_an_emulator_of_another_is_refused(channel, monkeypatch):
+    """console.live._build: the CAN plant of a trial expects the preset the controller models."""
+    from concurrent.futures import ThreadPoolExecutor
+    from types import SimpleNamespace
+
+    from backend.safety import Safety
+    from console.live._build import build_trial
+    from console.live.spec import TrialSpec
+
+    monkeypatch.setattr("console.live._build._warm_up", lambda *a, **k: None)  # the offline warm-up is not under test
+    emu = RigEmulator(SimPlant(make_pilot("sine"), *preset("paper")), channel=channel, pairing_key=KEY).start()
+    pool = ThreadPoolExecutor(1)
+    try:
+        host = SimpleNamespace(dt=1e-3, store=None, learn_pool=pool, ring=None, safety=Safety())
+        spec = TrialSpec(plant="can", preset="rig_like", plant_kwargs={"channel": channel, "pairing_key": KEY})
+        engine = build_trial(host, spec)
+        assert engine.plant.expect_leg == leg_identity(*preset("rig_like"))
+        with pytest.raises(PlantFault, match="can_session: rig 'emulator' is leg preset 'paper'"):
+            engine.start()
+        engine.plant.stop()
+    finally:
+        pool.shutdown()
+        emu.stop()
