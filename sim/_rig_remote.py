@@ -95,14 +95,6 @@ class _ClientBus(can.BusABC):
             if buf:
                 self._write(buf)
 
-    def kick(self, reason: str) -> None:
-        """Close the connection from the rig's side (a close frame, then no more writes)."""
-        self.closed.set()
-        try:
-            self._ws.close(1001, reason)
-        except OSError:
-            pass
-
     def shutdown(self) -> None:
         self.closed.set()
         super().shutdown()
@@ -158,25 +150,36 @@ class RemoteRigServer:
                 event = proto.recv(5.0)
                 if not isinstance(event, dict) or event.get("type") != "bus_request":
                     return
-                with outer._client_lock:
-                    old = outer._client
-                # a host that has just disconnected (a trial's stop) is let go first
-                if old is not None and not old.closed.wait(0.5):
+                def refuse(holder: _ClientBus) -> None:
                     outer.refused += 1
                     emu = outer.emulator
                     emu.counters["refused_hosts"] += 1
-                    why = f"rig emulator busy: paired with another host ({old.channel_info.rsplit(' ', 1)[-1]}); {self.address_string()} refused"
+                    why = f"rig emulator busy: paired with another host ({holder.channel_info.rsplit(' ', 1)[-1]}); {self.address_string()} refused"
                     emu.events.append(why)
                     try:
                         proto.send("error", why)
                         ws.close(1008, "rig busy")
                     except OSError:
                         pass
+
+                with outer._client_lock:
+                    old = outer._client
+                # a host that has just disconnected (a trial's stop) is let go first
+                if old is not None and not old.closed.wait(0.5):
+                    refuse(old)
                     return
-                proto.send("bus_response", {"channel_info": "mipexo rig emulator"})
                 bus = _ClientBus(ws, proto, f"mipexo rig emulator for {self.address_string()}")
                 with outer._client_lock:
-                    outer._client = bus
+                    holder = outer._client
+                    if holder is not None and holder is not old and not holder.closed.is_set():
+                        refused_by = holder  # another client claimed the rig meanwhile
+                    else:
+                        refused_by = None
+                        outer._client = bus
+                if refused_by is not None:
+                    refuse(refused_by)
+                    return
+                proto.send("bus_response", {"channel_info": "mipexo rig emulator"})
                 outer.emulator.attach(bus)
                 try:
                     while not bus.closed.wait(0.2) and not outer._closing.is_set():

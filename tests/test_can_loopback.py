@@ -18,7 +18,8 @@ from sim.scenarios import build_engine
 
 def _spawn(*extra: str):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "console.cli", "rig-emulator", "--port", "0", "--duration", "60", *extra],
+        # a lockstep host pauses between ticks under load: the rig's host timeout (0.1 s by default) is off here
+        [sys.executable, "-m", "console.cli", "rig-emulator", "--port", "0", "--duration", "60", "--host-timeout", "0", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

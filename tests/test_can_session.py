@@ -255,3 +255,19 @@ def test_the_console_builds_its_can_plant_for_its_own_leg_and_an_emulator_of_ano
     finally:
         pool.shutdown()
         emu.stop()
+
+
+def test_when_host_frames_stop_the_rig_stays_disabled_until_the_authenticated_reset(channel):
+    emu, plant = _pair(channel, emu_opts={"host_timeout_s": 0.25})
+    try:
+        assert _ticks(plant, 30) == [] and emu.history.enable[-1]
+        time.sleep(0.8)  # the host goes quiet with the drive enabled
+        assert emu._rig_fault == RIG_FAULT["command_timeout"]
+        faults = _ticks(plant, 30, t0=0.5)  # the host comes back: the rig does not
+        assert "can_rig_fault" in faults and not any(emu.history.enable[-25:])
+        plant.reset_rig()
+        _ticks(plant, 30, t0=1.0)
+        assert emu._rig_fault == 0 and emu.history.enable[-1]
+    finally:
+        plant.stop()
+        emu.stop()
