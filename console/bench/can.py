@@ -129,8 +129,8 @@ BASELINE_EMULATOR_ARGS = ("--transport", "remote-bridge", "--rt-priority", "0", 
 GAP_BINS = ((1, 1), (2, 2), (3, 3), (4, 4), (5, 9), (10, 19), (20, 10**9))
 
 
-def gap_histogram(missed) -> tuple[dict[str, int], int]:
-    """Runs of consecutive periods without a new valid JointState, from the per-tick ``missed_periods``: (counts by bin, longest)."""
+def _runs(missed) -> list[int]:
+    """Lengths of the runs of consecutive periods without a new valid JointState (from per-tick ``missed_periods``)."""
     runs = []
     prev = 0
     for m in missed:
@@ -139,6 +139,12 @@ def gap_histogram(missed) -> tuple[dict[str, int], int]:
         prev = m
     if prev > 0:
         runs.append(prev)
+    return runs
+
+
+def gap_histogram(missed) -> tuple[dict[str, int], int]:
+    """Runs of consecutive periods without a new valid JointState, from the per-tick ``missed_periods``: (counts by bin, longest)."""
+    runs = _runs(missed)
     hist = {(f"{lo}" if lo == hi else (f"{lo}-{hi}" if hi < 10**9 else f">={lo}")): sum(1 for r in runs if lo <= r <= hi) for lo, hi in GAP_BINS}
     return hist, max(runs, default=0)
 
@@ -165,6 +171,38 @@ def _direct_saturation(preset_name: str, n: int) -> dict:
     return {"actuator": int(eng.plant.saturated_ticks), "safety": int(eng.safety.saturated_ticks), "fault": eng.safety.fault}
 
 
+def saturation_lockstep(seconds: float = 60.0, *, preset: str = "rig_like", emulator_preset: str | None = None) -> dict:
+    """A lockstep trial over CAN (``virtual``, command-clocked emulator) against the same trial on the direct SimPlant.
+
+    Saturated ticks of the actuator (the emulator's SimPlant) and of Safety
+    (``torque_max``) on both, and the fault if any.  ``emulator_preset``
+    other than ``preset`` reproduces the mismatch of the issue (the session
+    check is left out for it: ``expect_leg=None``).
+    """
+    from backend.can_rig import CanPlant
+    from sim.pilots import make_pilot
+    from sim.plant import SimPlant
+    from sim.rig_emulator import RigEmulator
+    from sim.rig_like import preset as leg_preset
+    from sim.scenarios import build_engine
+
+    m = _matched(preset)
+    emu_leg, emu_sensors = leg_preset(emulator_preset or preset)
+    n = int(round(seconds * 1000.0))
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    emu = RigEmulator(SimPlant(make_pilot("sine"), emu_leg, emu_sensors), channel=channel).start()
+    try:
+        plant = CanPlant(channel=channel, rx_wait=0.1, expect_leg=m["expect"] if emulator_preset in (None, preset) else None)
+        eng = build_engine(controller="mip", pilot="sine", plant=plant, leg=m["leg"], accel=m["accel"])
+        eng.start()
+        eng.run_lockstep(n)
+        eng.stop()
+        over_can = {"actuator": int(emu.plant.saturated_ticks), "safety": int(eng.safety.saturated_ticks), "fault": eng.safety.fault_detail or None}
+    finally:
+        emu.stop()
+    return {"seconds": seconds, "controller_leg": preset, "emulator_leg": emulator_preset or preset, "ticks": n, "over_can": over_can, "direct": _direct_saturation(preset, n)}
+
+
 def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (), plant_options: dict | None = None, rt_priority: int = 50, switch_interval: float = 5e-5, learn_fifo: bool = True, preset: str = "rig_like") -> dict:
     """The console engine's loop against the loopback emulator for ``seconds``; counts watchdog trips and gaps.
 
@@ -175,7 +213,9 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
     (``python -m console.bench.can --live``), not from a test.  The plant has
     the default CanConfig (watchdog 5 periods) unless ``plant_options`` says
     otherwise; every CanFault the plant raises is counted (the engine latches
-    the first, then the plant raises once per episode).  The emulator runs
+    the first, then the plant raises once per episode, and the host's Fault
+    heartbeat latches the rig too: ``gaps_over_watchdog`` counts every gap
+    that would trip on its own).  The emulator runs
     leg ``preset`` and the controller models the same leg (the session
     refuses another), as the console does; the saturated ticks of the
     emulator's actuator and of Safety are reported beside those of the same
@@ -244,6 +284,7 @@ def live_loopback(seconds: float = 30.0, *, emulator_args: tuple[str, ...] = (),
             "host": (f"{rt.policy} {rt.priority}" if rt is not None else "SCHED_OTHER") + ("" if learn_fifo else ", learning worker SCHED_OTHER"),
             "watchdog_periods": plant.config.watchdog_periods,
             "trips": sum(trips.values()),
+            "gaps_over_watchdog": sum(1 for _ in _runs(missed) if _ >= plant.config.watchdog_periods),
             "trips_by_kind": trips,
             "first_trip_s": first_trip[0] if first_trip else None,
             "gaps": hist,
@@ -279,7 +320,7 @@ def format_live(r: dict) -> str:
     return (
         f"live over python-can-remote, {r['seconds']:g} s at 1 kHz, watchdog {r['watchdog_periods']} periods\n"
         f"  emulator: {r['emulator']}\n  host: {r['host']}\n"
-        f"  watchdog trips {r['trips']} {r['trips_by_kind']} (first at t = {r['first_trip_s']})\n"
+        f"  watchdog trips {r['trips']} {r['trips_by_kind']} (first at t = {r['first_trip_s']}); gaps of {r['watchdog_periods']}+ periods {r['gaps_over_watchdog']} (each would trip the watchdog; after the first the fault is latched on both sides)\n"
         f"  gaps (periods: count) {gaps}  longest {r['longest_gap']}\n"
         f"  round trip p50 {rt['p50_ms']:.3f} ms  p99 {rt['p99_ms']:.3f} ms  max {rt['max_ms']:.2f} ms (n={rt['n']})\n"
         f"  leg {r['preset']}: saturated ticks actuator {r['saturated']['actuator']}, safety {r['saturated']['safety']} (direct SimPlant, same trial: actuator {r['saturated_direct']['actuator']}, safety {r['saturated_direct']['safety']}); fault {r['fault']}\n"
@@ -321,9 +362,14 @@ def main(argv: list[str] | None = None) -> int:  # pragma: no cover - a measurem
     p.add_argument("--emulator-arg", action="append", default=[], metavar="ARG", help="extra rig-emulator argument (repeatable)")
     p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="CanPlant option (JSON value), e.g. watchdog_periods=5")
     p.add_argument("--learn-other", action="store_true", help="--live with the learning worker at SCHED_OTHER instead of the control thread's SCHED_FIFO")
+    p.add_argument("--saturation", type=float, default=0.0, metavar="SECONDS", help="saturated ticks of a lockstep trial over CAN (virtual) on the matched leg and on the mismatched one, beside the direct SimPlant")
     p.add_argument("--json", default=None, help="also write the figures here")
     a = p.parse_args(argv)
-    if not a.live:
+    if a.saturation:
+        res = {"matched": saturation_lockstep(a.saturation), "mismatched": saturation_lockstep(a.saturation, emulator_preset="paper")}
+        for k, r in res.items():
+            print(f"{k}: controller {r['controller_leg']}, emulator {r['emulator_leg']}, {r['ticks']} ticks: over CAN actuator {r['over_can']['actuator']} / safety {r['over_can']['safety']} saturated (fault {r['over_can']['fault']}); direct actuator {r['direct']['actuator']} / safety {r['direct']['safety']}")
+    elif not a.live:
         res = run_can(argparse.Namespace(json=None))
     else:
         opts = {}
