@@ -12,11 +12,15 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
-__all__ = ["Conflict", "Event", "EventLog"]
+__all__ = ["Conflict", "EngineUnavailable", "Event", "EventLog"]
 
 
 class Conflict(RuntimeError):
     """The request does not fit the current state (a trial is running, a fault is latched)."""
+
+
+class EngineUnavailable(Conflict):
+    """The request needs the engine process, which is gone (``engine_lost``): HTTP 503, never a silent 200."""
 
 
 @dataclass(frozen=True)
@@ -26,7 +30,8 @@ class Event:
     time: float
     """Wall clock (s since the epoch)."""
     kind: str
-    """"gain", "sim", "mark", "fault", "trial", "controller", "record"."""
+    """"gain", "sim", "mark", "fault" (``data["fault"]`` = "engine_lost" for a lost engine), "trial",
+    "controller", "record", "recording_failed" (the file cannot be written; control goes on), "engine" (restarted)."""
     source: str
     text: str
     data: dict = field(default_factory=dict)

@@ -1,6 +1,8 @@
-"""The engine link and its supervision: start and stop the engine process, heartbeat, pump, status, faults.
+"""The engine link: start and stop the engine process, heartbeat, pump, status, faults.
 
-A part of :class:`~console.live.runtime.Runtime`.  Threads:
+A part of :class:`~console.live.runtime.Runtime`; its supervision (the watch
+thread, ``engine_lost``, restart) is :mod:`console.live.supervision`.  Threads,
+one set per engine process (a restart starts a new set):
 
 * the **heartbeat** thread: one heartbeat to the engine every 100 ms.
 * the **pump** thread (every ``pump_period``): drains the ring into the history
@@ -26,6 +28,7 @@ from backend.telemetry import CommandClient, CommandError, SampleRing, StatusBlo
 from .spec import EngineConfig
 from .events import Conflict, Event
 from .knobs import FAULT_NAMES
+from .supervision import ENGINE_LOST
 
 __all__ = ["EngineLink"]
 
@@ -35,9 +38,15 @@ class EngineLink:
 
     # -- lifecycle -------------------------------------------------------------
     def start(self, timeout: float = 20.0) -> "Self":
-        """Create the shared memory, start the engine process and the pump thread."""
+        """Create the shared memory, start the engine process and its pump, heartbeat and watch threads."""
         if self.started:
             return self
+        self._spawn_engine(timeout)
+        self.started = True
+        return self
+
+    def _spawn_engine(self, timeout: float) -> None:
+        """One engine process with its own shared memory, client and threads (a restart makes a new set)."""
         tag = secrets.token_hex(4)
         self.ring = SampleRing(1 << 16, name=f"mipexo-ring-{os.getpid()}-{tag}")
         self.status_block = StatusBlock(name=f"mipexo-status-{os.getpid()}-{tag}")
@@ -53,16 +62,21 @@ class EngineLink:
         )
         from . import engine_proc
 
+        self._expect_exit = False
+        self._gen_stop = stop = threading.Event()
         self._proc = ctx.Process(target=engine_proc.main, args=(cfg, cmd_rx, rep_tx), name="mipexo-engine", daemon=True)
         self._proc.start()
         cmd_rx.close()
         rep_tx.close()
         self.client = CommandClient(cmd_tx, rep_rx)
         self.reader = self.ring.reader()
-        self._pump = threading.Thread(target=self._pump_loop, name="mipexo-pump", daemon=True)
-        self._pump.start()
-        self._beat = threading.Thread(target=self._heartbeat_loop, name="mipexo-heartbeat", daemon=True)
-        self._beat.start()
+        self._threads = [
+            threading.Thread(target=self._pump_loop, args=(self.reader, stop), name="mipexo-pump", daemon=True),
+            threading.Thread(target=self._heartbeat_loop, args=(self.client, stop), name="mipexo-heartbeat", daemon=True),
+            threading.Thread(target=self._watch_loop, args=(self._proc, stop), name="mipexo-watch", daemon=True),
+        ]
+        for th in self._threads:
+            th.start()
         deadline = time.monotonic() + timeout
         while True:
             try:
@@ -70,12 +84,41 @@ class EngineLink:
                 break
             except CommandError:
                 if time.monotonic() > deadline or not self._proc.is_alive():
-                    self.close()
+                    self._teardown_engine()
                     raise
-        self.started = True
         # the engine's store starts at the defaults; give it the console's
         self.client.call("gains", values=self.gains.current.to_dict(), seq=0, source="console")
-        return self
+
+    def _teardown_engine(self) -> None:
+        """Stop the engine process (politely, then by force), its threads, client and shared memory."""
+        self._expect_exit = True
+        proc = self._proc
+        try:
+            if self.client is not None and proc is not None and proc.is_alive():
+                self.client.call("shutdown", timeout=2.0)
+        except CommandError:
+            pass
+        stop = getattr(self, "_gen_stop", None)
+        if stop is not None:
+            stop.set()
+        if proc is not None:
+            proc.join(3.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(2.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(2.0)
+        for th in getattr(self, "_threads", []):
+            if th is not threading.current_thread():
+                th.join(2.0)
+        self._threads = []
+        if self.client is not None:
+            self.client.close()
+        for seg in (self.ring, self.status_block):
+            if seg is not None:
+                seg.close()
+        self.ring = self.status_block = None
 
     def close(self) -> None:
         """Stop any trial (closing its recording), stop the engine process, free the shared memory."""
@@ -86,25 +129,11 @@ class EngineLink:
                 self.stop_trial(source="shutdown")
         except Exception:
             pass
-        try:
-            if self.client is not None and self._proc is not None and self._proc.is_alive():
-                self.client.call("shutdown", timeout=2.0)
-        except CommandError:
-            pass
         self._stop.set()
-        if self._proc is not None:
-            self._proc.join(3.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(2.0)
-        if self.client is not None:
-            self.client.close()
+        self._teardown_engine()
         if self._recorder is not None:
             self._recorder.close("console closed")
             self._recorder = None
-        for seg in (self.ring, self.status_block):
-            if seg is not None:
-                seg.close()
         self.started = False
 
     def __enter__(self) -> "Self":
@@ -119,7 +148,8 @@ class EngineLink:
 
     # -- safety ------------------------------------------------------------------
     def estop(self, *, source: str = "api", reason: str = "") -> dict:
-        """Latch the e-stop (zero torque within one tick)."""
+        """Latch the e-stop (zero torque within one tick).  EngineUnavailable if the engine is gone."""
+        self.require_engine()
         self.client.call("estop", reason=reason or f"e-stop by {source}", timeout=2.0)
         self._fault_code = FAULT_CODES["estop"]
         self.fault_detail = reason or f"e-stop by {source}"
@@ -130,6 +160,8 @@ class EngineLink:
         """Clear the latch (refused while a trial runs)."""
         if self._trial is not None:
             raise Conflict("stop the trial before resetting the fault latch")
+        if self._engine_lost is not None:
+            raise Conflict(f"{ENGINE_LOST} is latched: restart the engine (POST /api/engine/restart)")
         try:
             self.client.call("reset", timeout=2.0)
         except CommandError as exc:
@@ -142,28 +174,27 @@ class EngineLink:
 
     @property
     def fault(self) -> str | None:
+        if self._engine_lost is not None:
+            return ENGINE_LOST
         code = self._fault_code
         return None if code == 0 else FAULT_NAMES.get(code, f"code {code}")
 
     # -- status ------------------------------------------------------------------
-    def engine_status(self) -> dict[str, float]:
-        return self.status_block.read() if self.status_block is not None else {}
     # -- pump --------------------------------------------------------------------
-    def _heartbeat_loop(self) -> None:
-        """Every 100 ms, in its own thread: recorder I/O in the pump must not starve the engine's watchdog."""
-        while not self._stop.wait(0.1):
+    def _heartbeat_loop(self, client: CommandClient, stop: threading.Event) -> None:
+        """Every 100 ms, in its own thread: the pump must never starve the engine's watchdog."""
+        while not stop.wait(0.1):
             try:
-                self.client.send("heartbeat")
+                client.send("heartbeat")
             except CommandError:
                 pass
 
-    def _pump_loop(self) -> None:
+    def _pump_loop(self, reader, stop: threading.Event) -> None:
         mono = time.monotonic
         last_flush = mono()
         last_status = 0.0
         lost_seen = 0
-        reader = self.reader
-        while not self._stop.is_set():
+        while not stop.is_set():
             now = mono()
             recs = reader.poll()
             lost = reader.lost - lost_seen
@@ -181,10 +212,11 @@ class EngineLink:
                 except Exception as exc:
                     self._emit(Event(time.time(), "fault", "recorder", f"recorder error: {exc}"))
                 last_flush = now
-            if now - last_status >= 0.05:
+            if now - last_status >= 0.05 and self._engine_lost is None:
                 self._read_status()
                 last_status = now
-            self._stop.wait(self.pump_period)
+            self.pumped = reader.pos
+            stop.wait(self.pump_period)
 
     def _match_gain_latency(self, recs: np.ndarray) -> None:
         pend = self._gain_pending

@@ -47,12 +47,13 @@ from .knobs import (
     SimKnobs,
 )
 from .link import EngineLink
+from .supervision import EngineSupervision
 from .trials import TrialLifecycle
 
 __all__ = ["Runtime", "LiveStore", "Event", "Conflict", "SimKnobs", "CONTROLLERS", "PILOTS", "PREDICTORS", "LEGS", "TWO_LINK_MODEL_ERROR"]
 
 
-class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
+class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog):
     """Engine process + console state.
 
     Args:
@@ -65,6 +66,8 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
         heartbeat_timeout: engine goes safe after this long without a heartbeat (s).
         history_s: seconds of samples kept for plots.
         leg: the default leg of trials, "1dof" or "two-link" (a trial may ask for the other).
+        expected_trial_s: expected length of a trial that does not give its ``duration`` (s): a
+            recorded trial is refused at start when the recordings disk cannot hold that much.
     """
 
     def __init__(
@@ -81,6 +84,7 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
         pump_period: float = 0.01,
         orphan_grace: float = 3.0,
         leg: str = "1dof",
+        expected_trial_s: float = 120.0,
     ) -> None:
         if leg not in LEGS:
             raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
@@ -96,6 +100,7 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
         self.preset = preset
         self.recordings = Path(recordings)
         self.record = bool(record)
+        self.expected_trial_s = float(expected_trial_s)
         self.heartbeat_timeout = heartbeat_timeout
         self.pump_period = pump_period
         self.orphan_grace = orphan_grace
@@ -121,6 +126,10 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
         self._fault_code = 0
         self.fault_detail = ""
         self._stop = threading.Event()
+        self._sup_lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self.pumped = 0
+        """Ring position the pump has read up to."""
         self._proc: mp.process.BaseProcess | None = None
         self.client: CommandClient | None = None
         self.ring: SampleRing | None = None
@@ -133,15 +142,23 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
 
     # -- status ------------------------------------------------------------------
     def engine_status(self) -> dict[str, float]:
-        return self.status_block.read() if self.status_block is not None else {}
+        """The engine's status block (its last values, also after it is gone)."""
+        sb = self.status_block
+        return sb.read() if sb is not None else {}
 
     def status(self) -> dict:
+        """Everything an operator's screen shows.  While the engine is gone (``fault: "engine_lost"``)
+        the fields it owns (``loop``, ``gains_applied``, ``trial_time``) are its last values, listed in ``stale``."""
         st = self._status or self.engine_status()
+        lost = self._engine_lost
         rec = self._recorder
         latest = self.history.last(1)
         lat = np.array(self.gain_latencies) if self.gain_latencies else None
         return {
-            "engine_alive": self.engine_alive,
+            "engine_alive": self.engine_alive and lost is None,
+            "engine_pid": self.engine_pid,
+            "engine": {"pid": self.engine_pid, "lost": lost, "restarts": self.engine_restarts},
+            "stale": ["loop", "gains_applied", "trial_time"] if lost is not None else [],
             "fault": self.fault,
             "fault_detail": self.fault_detail or None,
             "controller": self.controller,
@@ -155,7 +172,8 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
             "recording": None if rec is None else {"file": str(rec.path), "id": rec.trial_id, **rec.summary()},
             "loop": {
                 "rate_set_hz": self.rate,
-                "rate_hz": st.get("rate_achieved", 0.0),
+                "rate_hz": 0.0 if lost is not None else st.get("rate_achieved", 0.0),
+                "stale": lost is not None,
                 "p50_us": st.get("p50_s", 0.0) * 1e6,
                 "p99_us": st.get("p99_s", 0.0) * 1e6,
                 "p999_us": st.get("p999_s", 0.0) * 1e6,

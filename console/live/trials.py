@@ -16,6 +16,8 @@ from backend.telemetry import CommandError
 from .spec import LEGS, TrialSpec
 from .events import Conflict, Event
 from .knobs import CONTROLLERS, PILOTS, PREDICTORS
+from .supervision import ENGINE_LOST
+from console.recording.space import check_free_space
 
 __all__ = ["TrialLifecycle"]
 
@@ -37,13 +39,17 @@ class TrialLifecycle:
         predictor: str | None = None,
         leg: str | None = None,
         speed: float | None = None,
+        duration: float | None = None,
         source: str = "api",
     ) -> dict:
         """Start a trial; raises Conflict if one is running or a fault is latched, ParameterError on bad names.
 
         ``leg`` ("1dof" or "two-link", default: the console's) picks the leg; the
         two-link leg walks with the gait pilot at ``speed`` (m/s, default: the
-        simulation knob ``speed``, which this sets).
+        simulation knob ``speed``, which this sets).  ``duration`` (s, default
+        ``Runtime.expected_trial_s``) is the trial's expected length: a recorded
+        trial is refused (Conflict) when the recordings disk has less free space
+        than that length needs (:func:`console.recording.space.check_free_space`).
         """
         leg = leg or self.leg
         if leg not in LEGS:
@@ -71,8 +77,12 @@ class TrialLifecycle:
             if self._trial is not None:
                 raise Conflict(f"trial {self._trial['id']} is running: stop it first")
             fault = self.fault
+            if fault == ENGINE_LOST:
+                raise Conflict(f"fault {fault!r} is latched ({self.fault_detail}): restart the engine (POST /api/engine/restart)")
             if fault is not None:
                 raise Conflict(f"fault {fault!r} is latched: reset it first")
+            if self.record:
+                check_free_space(self.recordings, leg=leg, rate=self.rate, duration=self.expected_trial_s if duration is None else duration)
             if speed is not None and float(speed) != self.sim.current.speed:
                 self.sim.update(source, speed=float(speed))  # validated; an event, logged below in the recording
             no = self._trial_no + 1
@@ -169,7 +179,9 @@ class TrialLifecycle:
             from sim.rig_like import preset as _preset
 
             leg_length = _preset(self.preset)[0].length
-        rec = TrialRecorder(path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length, leg=t.get("leg", "1dof"))
+        rec = TrialRecorder(
+            path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length, leg=t.get("leg", "1dof"), on_failure=self._on_recording_failed
+        )
         rec.log_initial_gains({**self.gains.current.to_dict(), **self.sim.current.to_dict()}, t=self._latest_t())
         self._rec_trial = t["number"]
         self._recorder = rec
@@ -180,31 +192,49 @@ class TrialLifecycle:
         last = self.history.last(1)
         return float(last["t"][0]) if len(last) else 0.0
 
+    def _on_recording_failed(self, reason: str) -> None:
+        """The writer thread could not write the file (disk full, I/O error): say so; control goes on."""
+        rec = self._recorder
+        rid = rec.trial_id if rec is not None else None
+        self._emit(Event(time.time(), "recording_failed", "recorder", f"recording {rid} failed: {reason}; the trial goes on unrecorded", {"id": rid, "reason": reason}))
+
     def stop_trial(self, *, source: str = "api") -> dict:
-        """Stop the running trial; the recording is completed and closed.  Conflict if none runs."""
+        """Stop the running trial; the recording is completed and closed (within ~1 s whatever the disk does).
+
+        Conflict if none runs.  ``source`` is also the trial's ``stop_reason``
+        (``"engine_lost"`` when the supervisor stops it).
+        """
         with self._lock:
             if self._trial is None:
                 raise Conflict("no trial is running")
-            try:
-                reply = self.client.call("stop_trial", timeout=5.0)
-            except CommandError as exc:
-                reply = {"ticks": None, "error": str(exc)}
+            reply: dict = {"ticks": None}
+            if self._engine_lost is None:
+                try:
+                    reply = self.client.call("stop_trial", timeout=2.0)
+                except CommandError as exc:
+                    reply = {"ticks": None, "error": str(exc)}
             ticks = reply.get("ticks")
             rec_summary = None
             if self._recorder is not None:
-                # let the pump drain the ring up to the engine's last tick
-                deadline = time.monotonic() + 2.0
-                while ticks and time.monotonic() < deadline:
-                    if self._recorder.last_tick is not None and self._recorder.last_tick >= ticks - 1:
+                # let the pump drain the ring up to the engine's last tick (bounded: Stop answers within ~1 s)
+                deadline = time.monotonic() + 0.3
+                end = self.ring.written if self.ring is not None else 0
+                while time.monotonic() < deadline:
+                    last = self._recorder.last_tick
+                    if (ticks and last is not None and last >= ticks - 1) or (not ticks and self.pumped >= end):
                         break
                     time.sleep(0.005)
                 rec, self._recorder = self._recorder, None
-                rec_summary = rec.close(f"stopped by {source}")
+                rec_summary = rec.close(f"stopped by {source}", timeout=0.6)
+            if ticks is None:  # the engine did not answer: the last tick of this trial that reached the console
+                last = self.history.last(1)
+                if len(last) and int(last["trial"][0]) == self._trial["number"]:
+                    ticks = int(last["tick"][0]) + 1
             trial = dict(self._trial)
-            trial.update(stopped=time.time(), ticks=ticks, recording_summary=rec_summary)
+            trial.update(stopped=time.time(), ticks=ticks, stop_reason=source, recording_summary=rec_summary)
             self._last_trial = trial
             self._trial = None
-            self._emit(Event(time.time(), "trial", source, f"trial {trial['id']} stopped after {ticks} ticks", {"id": trial["id"], "summary": rec_summary}))
+            self._emit(Event(time.time(), "trial", source, f"trial {trial['id']} stopped ({source}) after {ticks} ticks", {"id": trial["id"], "summary": rec_summary, "reason": source}))
             return trial
 
     @property

@@ -1,16 +1,22 @@
 """Rerun recordings: one .rrd per trial, every tick kept, written in ``send_columns`` batches.
 
 The console's pump thread hands each batch of ring records to
-:meth:`TrialRecorder.add`; :meth:`TrialRecorder.flush` (every ~100 ms) sends
-them as columns on the ``time`` (engine time, s) and ``tick`` timelines.  Ticks
-the recorder could not keep (the ring lapped the reader) are counted as
-``ticks_lost``; ticks for which the engine published no sample (a plant read
-that raised: no state to record) as ``ticks_without_sample``.  Both are logged
-into the recording and reported -- never dropped silently.  The 3D legs and the interaction-torque arrow are logged at
-``leg_rate`` Hz (decimated; the plots keep every tick).
+:meth:`TrialRecorder.add`; :meth:`TrialRecorder.flush` (every ~100 ms) hands the
+batch to the file's writer thread (:class:`~console.recording._writer.RrdFileWriter`,
+a bounded queue: it never blocks), which sends it as columns on the ``time``
+(engine time, s) and ``tick`` timelines (:meth:`TrialRecorder._send`, the layout)
+and writes the encoded bytes.  ``ticks_kept`` counts the ticks whose bytes are
+in the file; ``ticks_lost`` every other tick of the trial (the ring lapped the
+reader, the writer's queue was full, the disk was full); ticks for which the
+engine published no sample (a plant read that raised: no state to record) are
+``ticks_without_sample``.  All are logged and reported, never dropped silently.
+A write error is reported once (``on_failure``), the file is cut back to its last
+whole message (readable), and control goes on.  The 3D legs and the torque arrow
+are logged at ``leg_rate`` Hz (decimated; the plots keep every tick).
 
 Library code: takes and owns an explicit ``RecordingStream``; no global one.
-Threading: every public method may be called from any thread (one lock).
+Threading: every public method may be called from any thread (one lock); none waits on the disk
+except :meth:`TrialRecorder.close`, at most ``timeout`` seconds.
 """
 
 from __future__ import annotations
@@ -18,15 +24,15 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import threading
 import time
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 import rerun as rr
 
+from ._writer import RrdFileWriter, salvage_rrd
 from .blueprint import ENTITY, trial_blueprint
 
 __all__ = ["TrialRecorder", "salvage_rrd", "read_scalars", "PLOTTED", "PLOTTED_TWO_LINK"]
@@ -90,6 +96,9 @@ class TrialRecorder:
         dt: control period (s), to decimate the leg poses.
         leg: "1dof" (:data:`PLOTTED`, one link) or "two-link" (:data:`PLOTTED_TWO_LINK`,
             thigh and shank drawn from ``assets/urdf/leg_two_link.urdf``).
+        on_failure: ``on_failure(reason)`` once, from the writer thread, when the file cannot be
+            written (disk full, I/O error); must not block.
+        max_batches: bound of the writer's queue (batches, one per :meth:`flush`).
     """
 
     def __init__(
@@ -102,6 +111,8 @@ class TrialRecorder:
         leg_rate: float = 50.0,
         dt: float = 1e-3,
         leg: str = "1dof",
+        on_failure: Callable[[str], None] | None = None,
+        max_batches: int = 64,
     ) -> None:
         if leg not in ("1dof", "two-link"):
             raise ValueError(f"leg = {leg!r}: must be '1dof' or 'two-link'")
@@ -116,20 +127,32 @@ class TrialRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.trial_id = trial_id
         self.rec = rr.RecordingStream("mipexo", recording_id=trial_id)
-        self.rec.save(str(self.path), default_blueprint=trial_blueprint(leg))
+        stream = self.rec.binary_stream()  # encoded in memory; the writer thread moves it to the file
+        self.rec.send_blueprint(trial_blueprint(leg), make_active=False, make_default=True)
         self._lock = threading.Lock()
         self._pending: list[np.ndarray] = []
+        self.complete: bool | None = None
+        """After :meth:`close`: True if the file was closed within its timeout."""
         self._every = max(1, int(round(1.0 / (leg_rate * dt))))
-        self.kept = 0
         self.lost = 0
         self.holes = 0
         self.first_tick: int | None = None
         self.last_tick: int | None = None
         self.last_t = 0.0
         self.closed = False
-        self.flushes = 0
         self.leg_length = float(leg_length)
         self._log_static(meta, leg_length)
+        self.writer = RrdFileWriter(self.path, stream, encode=self._send, on_failure=on_failure, max_batches=max_batches)
+
+    @property
+    def kept(self) -> int:
+        """Ticks whose bytes are in the file."""
+        return self.writer.kept
+
+    @property
+    def failed(self) -> str | None:
+        """Why the file could not be written (None while it can)."""
+        return self.writer.error
 
     # -- static content ------------------------------------------------------
     def _log_static(self, meta: dict, L: float) -> None:
@@ -177,20 +200,19 @@ class TrialRecorder:
                 self._pending.append(records)
 
     def flush(self) -> int:
-        """Send queued records as columns; returns how many were sent."""
+        """Hand the queued records to the writer thread (never blocks); returns how many were handed over.
+
+        The writer fsyncs about once a second, so a killed console leaves a readable file.
+        """
         with self._lock:
             if not self._pending or self.closed:
                 return 0
             batch = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
             self._pending = []
-            self._send(batch)
-            self.kept += len(batch)
-            self.flushes += 1
-            if self.flushes % 10 == 0:  # about once a second: on disk, so a killed console leaves a readable file
-                self.rec.flush(timeout_sec=1.0)
-            return len(batch)
+        return len(batch) if self.writer.submit(batch) else 0
 
     def _send(self, b: np.ndarray) -> None:
+        """The layout of one batch of ticks (called in the writer thread)."""
         rec = self.rec
         idx = [rr.TimeColumn("time", duration=b["t"]), rr.TimeColumn("tick", sequence=b["tick"])]
         n_rows = len(b)
@@ -275,75 +297,60 @@ class TrialRecorder:
 
     # -- end -------------------------------------------------------------------
     def summary(self) -> dict:
+        w = self.writer
         expected = (self.last_tick - self.first_tick + 1) if self.first_tick is not None else 0
+        kept = w.kept
+        queued = w.queued + sum(len(p) for p in self._pending)
         return {
             "file": str(self.path),
-            "ticks_kept": self.kept + sum(len(p) for p in self._pending),
-            "ticks_lost": self.lost - self.holes,
+            "ticks_kept": kept,
+            "ticks_lost": self.lost - self.holes + w.lost,
+            "ticks_queued": queued,
             "ticks_without_sample": self.holes,
             "first_tick": self.first_tick,
             "last_tick": self.last_tick,
-            "coverage": (self.kept / expected) if expected else math.nan,
+            "coverage": (kept / expected) if expected else math.nan,
+            "bytes": w.bytes,
+            "failed": w.error,
         }
 
-    def close(self, note: str = "") -> dict:
-        """Flush, write the summary (lost ticks included) and close the file."""
+    def close(self, note: str = "", *, timeout: float = 0.8) -> dict:
+        """Hand over what is queued, write the summary (lost ticks included) and close the file.
+
+        Waits at most ``timeout`` seconds for the disk; ticks not written by then
+        are counted lost in the summary returned (``complete`` False) -- the writer
+        still finishes them in the background.
+        """
         self.flush()
         with self._lock:
             if self.closed:
-                return self.summary()
-            s = self.summary()
-            text = (
-                f"trial {self.trial_id} closed{': ' + note if note else ''}; ticks kept {s['ticks_kept']}, lost {s['ticks_lost']}"
-                f", without a sample (the plant could not be read) {s['ticks_without_sample']}"
-            )
-            self.rec.send_columns(
-                f"{ENTITY['log']}/recorder",
-                indexes=[rr.TimeColumn("time", duration=[self.last_t])],
-                columns=rr.TextLog.columns(text=[text], level=["WARN" if (s["ticks_lost"] or s["ticks_without_sample"]) else "INFO"]),
-            )
-            self.rec.log(f"{ENTITY['info']}/summary", rr.TextDocument(json.dumps(s, indent=2, default=str)), static=True)
+                return {**self.summary(), "complete": self.complete}
             self.closed = True
-            self.rec.flush()
-            self.rec.disconnect()
+        self.complete = self.writer.close(lambda: self._log_closing(note), timeout=timeout)
+        s = self.summary()
+        if not self.complete:  # what has not reached the file by now is not kept
+            s["ticks_lost"] += s["ticks_queued"]
+        s["complete"] = self.complete
         return s
+
+    def _log_closing(self, note: str) -> None:
+        """The closing line and the summary document (writer thread, after the last batch)."""
+        s = self.summary()
+        failed = f"; recording failed: {s['failed']}" if s["failed"] else ""
+        text = (
+            f"trial {self.trial_id} closed{': ' + note if note else ''}; ticks kept {s['ticks_kept']}, lost {s['ticks_lost']}"
+            f", without a sample (the plant could not be read) {s['ticks_without_sample']}{failed}"
+        )
+        bad = s["ticks_lost"] or s["ticks_without_sample"] or s["failed"]
+        self.rec.send_columns(
+            f"{ENTITY['log']}/recorder",
+            indexes=[rr.TimeColumn("time", duration=[self.last_t])],
+            columns=rr.TextLog.columns(text=[text], level=["WARN" if bad else "INFO"]),
+        )
+        self.rec.log(f"{ENTITY['info']}/summary", rr.TextDocument(json.dumps(s, indent=2, default=str)), static=True)
 
 
 # -- reading back -----------------------------------------------------------------
-_FILE_HEADER = 12  # b"RRF2" + version (4) + options (4)
-_MSG_HEADER = struct.Struct("<QQ")  # kind, payload length
-
-
-def salvage_rrd(path: str | os.PathLike) -> tuple[Path, int]:
-    """A readable version of a possibly truncated .rrd (a console killed mid-write).
-
-    Walks the file's message frames; if the last one is incomplete, writes the
-    complete prefix to ``<stem>.salvaged.rrd`` and returns that path.
-
-    Returns:
-        (readable path, bytes cut off).
-    """
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < _FILE_HEADER or data[:4] != b"RRF2":
-        raise ValueError(f"{p} is not an .rrd file")
-    off = _FILE_HEADER
-    n = len(data)
-    while off + _MSG_HEADER.size <= n:
-        kind, length = _MSG_HEADER.unpack_from(data, off)
-        end = off + _MSG_HEADER.size + length
-        if end > n:
-            break
-        off = end
-        if kind == 0:  # end of stream (its payload is the footer; a fixed tail follows): complete
-            return p, 0
-    if off >= n:
-        return p, 0
-    out = p.with_name(p.stem + ".salvaged.rrd")
-    out.write_bytes(data[:off])
-    return out, n - off
-
-
 def read_scalars(path: str | os.PathLike, entities: Iterable[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(tick, value) arrays per signal from an .rrd (salvaging a truncated file first).
 

@@ -30,6 +30,7 @@ from fastapi.responses import JSONResponse
 
 from backend.params import ParameterError
 from backend.telemetry import CommandError
+from console.live.events import EngineUnavailable
 from console.live.runtime import Conflict, Runtime
 from console.web.models import GainsUpdate, SimUpdate, model_from_params
 from console.web.routers import (
@@ -87,6 +88,10 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
     @app.exception_handler(CommandError)
     async def _on_engine_gone(request: Request, exc: CommandError):
         return JSONResponse(status_code=503, content={"detail": f"engine: {exc}"})
+
+    @app.exception_handler(EngineUnavailable)
+    async def _on_engine_unavailable(request: Request, exc: EngineUnavailable):
+        return JSONResponse(status_code=503, content={"detail": str(exc)})
 
     @app.exception_handler(Conflict)
     async def _on_conflict(request: Request, exc: Conflict):

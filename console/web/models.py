@@ -77,6 +77,7 @@ class TrialStart(BaseModel):
     pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the two-link leg")
     predictor: Optional[Literal["ilc", "paper"]] = Field(None, description="interaction predictor")
     leg: Optional[Literal["1dof", "two-link"]] = Field(None, description="which leg (default: the console's, `mipexo serve --leg`)")
+    duration: Optional[float] = Field(None, gt=0, description="expected length of the trial [s] (default: the console's, 120 s): a recorded trial is refused (409) when the recordings disk cannot hold that much")
     speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))
 
     @field_validator("speed", mode="before")

@@ -102,6 +102,7 @@ def get_gains(rt: RT) -> dict:
 @gains_router.put("/gains", summary="Change some gains (the engine slews to them)")
 def put_gains(rt: RT, body: GainsUpdate) -> dict:  # type: ignore[valid-type]
     changes = body.model_dump(exclude_none=True)
+    rt.require_engine()  # 503 while the engine is gone: never a 200 that applies nothing
     if changes:
         rt.gains.update("api", **changes)
     return rt.gains.current.to_dict()
@@ -117,6 +118,7 @@ def put_sim(rt: RT, body: SimUpdate) -> dict:  # type: ignore[valid-type]
     if rt.plant != "sim":
         raise HTTPException(409, f"simulation parameters need the simulated plant (this console drives {rt.plant!r})")
     changes = body.model_dump(exclude_none=True)
+    rt.require_engine()
     if changes:
         rt.sim.update("api", **changes)
     return rt.sim.current.to_dict()
@@ -158,6 +160,7 @@ def stop_trial(rt: RT) -> dict:
 
 @trials_router.put("/controller", summary="Switch MIP <-> SAC (also during a trial, without a torque jump)")
 def put_controller(rt: RT, body: ControllerSet) -> dict:
+    rt.require_engine()
     rt.set_controller(body.controller, source="api")
     return {"controller": rt.controller}
 
@@ -177,6 +180,14 @@ def post_estop(rt: RT, body: Optional[EstopIn] = None) -> dict:
 def post_estop_reset(rt: RT) -> dict:
     try:
         return rt.reset_fault(source="api")
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+@safety_router.post("/engine/restart", summary="A fresh engine process in the safe idle state, after engine_lost (409 while the engine runs)")
+def post_engine_restart(rt: RT) -> dict:
+    try:
+        return rt.restart_engine(source="api")
     except Conflict as exc:
         raise HTTPException(409, str(exc)) from None
 

@@ -153,6 +153,8 @@ class ConsoleView(ViewFrames):
         gui = self.server.gui
         rt = self.rt
         gui.configure_theme(control_width="large", dark_mode=False)
+        self.banner = gui.add_markdown("")
+        """Faults the operator must see: engine_lost, recording_failed (cleared by an engine restart)."""
         self.status_md = gui.add_markdown("starting ...")
         gui.add_markdown("legs: <span style='color:#969696'>■ pilot (ghost)</span> · <span style='color:#1f77b4'>■ exoskeleton</span> · <span style='color:#ff7f0e'>■ predicted</span> · <span style='color:#d62728'>→ τ_h</span>")
         n = int(self.window * 25)
@@ -193,6 +195,7 @@ class ConsoleView(ViewFrames):
             self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
             self.estop_btn = gui.add_button("E-stop", color="red", hint="zero torque, latched until reset")
             self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
+            self.restart_btn = gui.add_button("Restart engine", color="orange", hint="after engine_lost: a fresh engine, idle, no fault")
             self.note = gui.add_text("Note", initial_value="")
             self.mark_btn = gui.add_button("Mark event")
         with gui.add_folder("Gains"):
@@ -215,6 +218,7 @@ class ConsoleView(ViewFrames):
         self.stop_btn.on_click(lambda e: self._guard(lambda: rt.stop_trial(source=self._who(e))))
         self.estop_btn.on_click(lambda e: self._guard(lambda: rt.estop(source=self._who(e))))
         self.reset_btn.on_click(lambda e: self._guard(lambda: rt.reset_fault(source=self._who(e))))
+        self.restart_btn.on_click(lambda e: self._guard(lambda: rt.restart_engine(source=self._who(e))))
         self.record.on_update(self._on_record)
         self.mark_btn.on_click(lambda e: self._guard(lambda: rt.mark(self.note.value, source=self._who(e))))
 
@@ -336,4 +340,9 @@ class ConsoleView(ViewFrames):
             self.leg.value = self.rt.active_leg if self.rt.plant == "sim" else "1dof"
         elif ev.kind == "record":
             self.record.value = self.rt.record
+        if ev.kind == "recording_failed" or ev.data.get("fault") == "engine_lost":
+            what = "ENGINE LOST" if ev.kind == "fault" else "RECORDING FAILED"
+            self.banner.content = f"<div style='background:#d62728;color:white;padding:6px'><b>{what}</b>: {ev.text}</div>"
+        elif ev.kind == "engine":
+            self.banner.content = ""
         self._events_dirty = True
