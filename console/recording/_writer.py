@@ -25,6 +25,7 @@ from __future__ import annotations
 import errno
 import os
 import queue
+import stat
 import struct
 import threading
 import time
@@ -112,7 +113,7 @@ class RrdFileWriter:
         self.lost = 0
         """Ticks submitted that are not in the file (queue full, write error, after a failure)."""
         self.queued = 0
-        """Ticks submitted and not yet written."""
+        """Ticks submitted and not yet written (in the queue or being written)."""
         self.bytes = 0
         """Bytes in the file (always a whole number of messages)."""
         self.error: str | None = None
@@ -205,6 +206,8 @@ class RrdFileWriter:
     def _salvage(self) -> None:
         """After a failure: make sure the file holds whole messages only (cut in place: needs no space)."""
         try:
+            if not stat.S_ISREG(os.stat(self.path).st_mode):
+                return
             with open(self.path, "r+b") as f:
                 data = f.read()
                 off, _ = complete_prefix(data)
@@ -215,10 +218,9 @@ class RrdFileWriter:
 
     def _write_batch(self, batch: np.ndarray) -> None:
         n = len(batch)
-        with self._count:
-            self.queued -= n
         if self.error is not None:
             with self._count:
+                self.queued -= n
                 self.lost += n
             self._drain()
             return
@@ -228,7 +230,8 @@ class RrdFileWriter:
         except Exception as exc:  # an encoding bug must not stop the recording's accounting
             self._fail(f"encoding failed: {type(exc).__name__}: {exc}")
             ok = False
-        with self._count:
+        with self._count:  # queued until written (or not): an in-flight batch is not kept yet
+            self.queued -= n
             if ok:
                 self.kept += n
             else:
