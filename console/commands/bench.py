@@ -1,4 +1,4 @@
-"""``mipexo bench``: tick cost, offline speed and the time of ``reproduce`` (``--live``, ``--can``: the live paths)."""
+"""``mipexo bench``: tick cost, offline speed and the time of ``reproduce`` (``--live``, ``--can``: the live paths; ``--soak``: memory and lost ticks over a long recorded trial)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--live", action="store_true", help="benchmark the live console (engine process + console + headless browser)")
     p.add_argument("--can", action="store_true", help="benchmark the CAN round trip (virtual bus and loopback transport)")
-    p.add_argument("--duration", type=float, default=60.0, help="--live: seconds to run (default 60)")
+    p.add_argument("--soak", action="store_true", help="one long recorded trial on the live console: ticks lost, console and engine memory growth (MB/min)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to run: --live (default 60), --soak (default 3600)")
     p.add_argument("--repeat", type=int, default=5, help="offline: repetitions of each timing (default 5)")
 
 
@@ -89,6 +90,13 @@ def offline(repeat: int = 5) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     doc: dict = {}
+    if args.duration is None:
+        args.duration = 3600.0 if args.soak else 60.0
+    if args.soak:
+        from console.bench.soak import format_soak, run_soak
+
+        doc["soak"] = run_soak(args)
+        print(format_soak(doc["soak"]))
     if args.live:
         from console.bench.live import format_live, run_live
 
@@ -98,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         from console.bench.can import run_can
 
         doc["can"] = run_can(args)
-    if not (args.live or args.can):
+    if not (args.live or args.can or args.soak):
         doc["offline"] = r = offline(args.repeat)
         print("controller tick (predictor + controller + safety), us:")
         for k, v in r["tick_us"].items():
