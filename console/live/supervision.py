@@ -40,8 +40,9 @@ class EngineSupervision:
     engine_restarts = 0
     watch_period = 0.02
     """Seconds between status checks (process exit is seen at once, whatever this is)."""
-    stall_timeout = 1.0
-    """Seconds without a status update from the engine's control thread before it counts as hung."""
+    stall_timeout = 2.0
+    """Seconds without a status update from the engine's control thread (one every 50 ms) before it
+    counts as hung: long, so that a loaded host that delays the engine is not mistaken for a dead one."""
 
     # -- watching ----------------------------------------------------------------
     def _watch_loop(self, proc, stop: threading.Event) -> None:
@@ -50,8 +51,9 @@ class EngineSupervision:
         while not stop.is_set():
             if wait([sentinel], timeout=self.watch_period):
                 if not (self._expect_exit or stop.is_set()):
+                    proc.join(0.05)  # the pipe closes a moment before the exit status is there to reap
                     code = proc.exitcode
-                    how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+                    how = f"killed by signal {-code}" if code is not None and code < 0 else ("exit code unknown" if code is None else f"exit code {code}")
                     self._engine_gone(f"engine process {proc.pid} exited ({how})", pid=proc.pid, exitcode=code)
                 return
             if not self.started or self._expect_exit:

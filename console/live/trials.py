@@ -180,7 +180,13 @@ class TrialLifecycle:
 
             leg_length = _preset(self.preset)[0].length
         rec = TrialRecorder(
-            path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length, leg=t.get("leg", "1dof"), on_failure=self._on_recording_failed
+            path,
+            trial_id=stem,
+            meta=self._trial_meta(),
+            dt=self.dt,
+            leg_length=leg_length,
+            leg=t.get("leg", "1dof"),
+            on_failure=lambda reason, rid=stem: self._on_recording_failed(rid, reason),
         )
         rec.log_initial_gains({**self.gains.current.to_dict(), **self.sim.current.to_dict()}, t=self._latest_t())
         self._rec_trial = t["number"]
@@ -192,10 +198,8 @@ class TrialLifecycle:
         last = self.history.last(1)
         return float(last["t"][0]) if len(last) else 0.0
 
-    def _on_recording_failed(self, reason: str) -> None:
-        """The writer thread could not write the file (disk full, I/O error): say so; control goes on."""
-        rec = self._recorder
-        rid = rec.trial_id if rec is not None else None
+    def _on_recording_failed(self, rid: str, reason: str) -> None:
+        """The writer thread could not write recording ``rid`` (disk full, I/O error): say so; control goes on."""
         self._emit(Event(time.time(), "recording_failed", "recorder", f"recording {rid} failed: {reason}; the trial goes on unrecorded", {"id": rid, "reason": reason}))
 
     def stop_trial(self, *, source: str = "api") -> dict:

@@ -186,10 +186,7 @@ def post_estop_reset(rt: RT) -> dict:
 
 @safety_router.post("/engine/restart", summary="A fresh engine process in the safe idle state, after engine_lost (409 while the engine runs)")
 def post_engine_restart(rt: RT) -> dict:
-    try:
-        return rt.restart_engine(source="api")
-    except Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    return rt.restart_engine(source="api")  # Conflict -> 409 (the app's handler)
 
 
 @recordings_router.get("/recordings", summary="Trial recordings (.rrd)")

@@ -287,8 +287,9 @@ class ConsoleView(ViewFrames):
             if getattr(store.current, name) == v:
                 return
             try:
+                self.rt.require_engine()  # not while the engine is gone: a slider that moves must act
                 store.update("slider", **{name: v})
-            except ParameterError as exc:
+            except (ParameterError, Conflict) as exc:
                 self._say(f"**rejected:** {exc}")
                 sl.value = float(getattr(store.current, name))
 
