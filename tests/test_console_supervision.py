@@ -59,10 +59,13 @@ def test_engine_killed_mid_trial(tmp_path):
             assert ws.receive_json()["type"] == "hello"
             t_kill = time.time()
             os.kill(pid, signal.SIGKILL)
-            while True:  # the event reaches the WebSocket client
+            _wait(lambda: rt.engine_lost, 5.0, "engine_lost")
+            for _ in range(500):  # the event reaches the WebSocket client (samples come at 20 Hz meanwhile)
                 msg = ws.receive_json()
                 if msg["type"] == "event" and msg["data"].get("fault") == "engine_lost":
                     break
+            else:
+                raise AssertionError("no engine_lost event on the WebSocket")
         # latency from the latch's own timestamps, not from a sleep
         assert msg["time"] - t_kill <= 0.100, msg["time"] - t_kill
         st = api.get("/api/status").json()
@@ -99,3 +102,29 @@ def test_engine_killed_mid_trial(tmp_path):
         done = api.post("/api/trials/current/stop").json()
         assert done["ticks"] > 300 and done["recording_summary"]["ticks_lost"] == 0
         assert done["recording_summary"]["ticks_kept"] == len(ticks_in_file(done["recording_summary"]["file"]))
+
+
+def test_hung_engine_is_lost_and_killed(tmp_path):
+    """An engine that stops publishing (SIGSTOP: alive, silent) is latched lost after stall_timeout and killed."""
+    events = []
+    with Runtime(recordings=tmp_path / "rec", rate=1000.0, record=False) as rt:
+        rt.subscribe(events.append)
+        rt.start_trial(controller="sac", source="test")
+        _wait(lambda: len(rt.history.last(1)) and rt.history.last(1)["tick"][0] > 200, what="200 ticks")
+        pid = rt.engine_pid
+        t_stop = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            lost = _wait(lambda: rt.engine_lost, 10.0, "engine_lost")
+        finally:
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        assert "stopped publishing" in lost["reason"]
+        assert lost["mono"] - t_stop >= rt.stall_timeout - 0.1  # not before the engine was silent that long
+        _wait(lambda: not rt._proc.is_alive(), 5.0, "the hung engine to be killed")
+        assert rt.last_trial["stop_reason"] == "engine_lost"
+        assert [e for e in events if e.data.get("fault") == "engine_lost"]
+        rt.restart_engine(source="test")
+        assert rt.fault is None and rt.engine_pid != pid
