@@ -311,6 +311,9 @@ class EngineHost:
         every = self.cfg.status_every
         self._rate_est = 0.0
         rate_t0, rate_n0 = mono(), 0
+        # the watchdog's window opens with the loop: the seconds a loaded host takes to start this
+        # process are not the console's silence (its heartbeats wait in the pipe meanwhile)
+        hb.beat()
         clock.start()
         n = 0
         while self.running:

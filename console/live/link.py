@@ -41,6 +41,10 @@ class EngineLink:
         """Create the shared memory, start the engine process and its pump, heartbeat and watch threads."""
         if self.started:
             return self
+        # rerun is a native library whose first import can hold the GIL for ~1 s on a loaded host:
+        # import it now, before the engine's heartbeat watchdog runs, not at the first recorded trial
+        import console.recording.recorder  # noqa: F401
+
         self._spawn_engine(timeout)
         self.started = True
         return self
