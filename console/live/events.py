@@ -31,7 +31,7 @@ class Event:
     """Wall clock (s since the epoch)."""
     kind: str
     """"gain", "sim", "mark", "fault" (``data["fault"]`` = "engine_lost" for a lost engine), "trial",
-    "controller", "record", "recording_failed" (the file cannot be written; control goes on), "engine" (restarted)."""
+    "controller", "record", "recording_failed" (the file cannot be written; control goes on), "engine" (restarted), "catalog"."""
     source: str
     text: str
     data: dict = field(default_factory=dict)
@@ -62,6 +62,14 @@ class EventLog:
             self._subscribers.remove(fn)
         except ValueError:
             pass
+
+    def notify(self, kind: str, source: str, text: str, **data) -> Event:
+        """An event from another part of the console (e.g. ``catalog``) to the subscribers and the recording."""
+        import time
+
+        ev = Event(time.time(), kind, source, text, data)
+        self._emit(ev)
+        return ev
 
     def _emit(self, ev: Event) -> None:
         self.events.append(ev)
