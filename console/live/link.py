@@ -136,7 +136,7 @@ class EngineLink:
         self._stop.set()
         self._teardown_engine()
         if self._recorder is not None:
-            self._recorder.close("console closed")
+            self._recorder.close("console closed", timeout=2.0)
             self._recorder = None
         self.started = False
 

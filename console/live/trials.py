@@ -126,7 +126,7 @@ class TrialLifecycle:
                 rec, self._recorder = self._recorder, None
                 self._trial = None
                 if rec is not None:
-                    rec.close("trial did not start")
+                    rec.close("trial did not start", timeout=0.8)
                     try:
                         rec.path.unlink()
                     except OSError:
@@ -288,7 +288,7 @@ class TrialLifecycle:
                     self._open_recorder()
                 elif not on and self._recorder is not None:
                     rec, self._recorder = self._recorder, None
-                    rec.close(f"recording switched off by {source}")
+                    rec.close(f"recording switched off by {source}", timeout=0.8)
                     self._trial["recording"] = None
             self._emit(Event(time.time(), "record", source, "recording on" if on else "recording off"))
 

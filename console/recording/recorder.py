@@ -314,12 +314,12 @@ class TrialRecorder:
             "failed": w.error,
         }
 
-    def close(self, note: str = "", *, timeout: float = 0.8) -> dict:
+    def close(self, note: str = "", *, timeout: float = 10.0) -> dict:
         """Hand over what is queued, write the summary (lost ticks included) and close the file.
 
-        Waits at most ``timeout`` seconds for the disk; ticks not written by then
-        are counted lost in the summary returned (``complete`` False) -- the writer
-        still finishes them in the background.
+        Waits at most ``timeout`` seconds for the disk (the console's Stop gives it
+        0.6 s); ticks not written by then are counted lost in the summary returned
+        (``complete`` False) -- the writer still finishes them in the background.
         """
         self.flush()
         with self._lock:
