@@ -15,6 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", action="store_true", help="benchmark the live console (engine process + console + headless browser)")
     p.add_argument("--can", action="store_true", help="benchmark the CAN round trip (virtual bus and loopback transport)")
     p.add_argument("--soak", action="store_true", help="one long recorded trial on the live console: ticks lost, console and engine memory growth (MB/min)")
+    p.add_argument("--sweep", action="store_true", help="benchmark studies: Dask overhead per point, 2 vs 1 workers, simulated s per wall s")
     p.add_argument("--duration", type=float, default=None, help="seconds to run: --live (default 60), --soak (default 3600)")
     p.add_argument("--catalog", action="store_true", help="--live: four runs, without / with / with / without the trial catalogue filing the trial and every gain change (before/after in one run)")
     p.add_argument("--repeat", type=int, default=5, help="offline: repetitions of each timing (default 5)")
@@ -120,7 +121,12 @@ def run(args: argparse.Namespace) -> int:
         from console.bench.can import run_can
 
         doc["can"] = run_can(args)
-    if not (args.live or args.can or args.soak):
+    if args.sweep:
+        from console.study._bench import format_sweep, sweep_bench
+
+        doc["sweep"] = sweep_bench()
+        print(format_sweep(doc["sweep"]))
+    if not (args.live or args.can or args.soak or args.sweep):
         doc["offline"] = r = offline(args.repeat)
         print("controller tick (predictor + controller + safety), us:")
         for k, v in r["tick_us"].items():

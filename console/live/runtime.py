@@ -148,7 +148,7 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
 
     def status(self) -> dict:
         """Everything an operator's screen shows.  While the engine is gone (``fault: "engine_lost"``)
-        the fields it owns (``loop``, ``gains_applied``, ``trial_time``) are its last values, listed in ``stale``."""
+        the fields it owns (``loop``, ``gains_applied``, ``trial_time``, ``can``) are its last values, listed in ``stale``."""
         st = self._status or self.engine_status()
         lost = self._engine_lost
         rec = self._recorder
@@ -158,7 +158,7 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
             "engine_alive": self.engine_alive and lost is None,
             "engine_pid": self.engine_pid,
             "engine": {"pid": self.engine_pid, "lost": lost, "restarts": self.engine_restarts},
-            "stale": ["loop", "gains_applied", "trial_time"] if lost is not None else [],
+            "stale": (["loop", "gains_applied", "trial_time"] + (["can"] if self.plant == "can" else [])) if lost is not None else [],
             "fault": self.fault,
             "fault_detail": self.fault_detail or None,
             "controller": self.controller,
@@ -183,6 +183,12 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
                 "realtime": self.engine_info.get("rt", ""),
                 "realtime_detail": self.engine_info.get("rt_detail", ""),
                 "heartbeat_age_ms": st.get("heartbeat_age_s", 0.0) * 1e3,
+            },
+            "can": None if self.plant != "can" else {
+                "rejected": {
+                    "host": {k: int(st.get(f"can_rej_{k}", 0)) for k in ("auth", "replay", "stale", "malformed")},
+                    "rig": {k: int(st.get(f"can_rig_rej_{k}", 0)) for k in ("auth", "replay", "malformed")},
+                }
             },
             "gains": self.gains.current.to_dict(),
             "gains_applied": {k: st.get(k, math.nan) for k in ("k_s", "k_d", "alpha", "lam", "learn_gain")},
