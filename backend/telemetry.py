@@ -35,6 +35,9 @@ __all__ = [
     "JOINT_COLUMNS",
     "GAIT_COLUMNS",
     "ONE_DOF_TAIL",
+    "sample_dtype",
+    "joint_columns",
+    "one_dof_tail",
     "STATUS_FIELDS",
     "SampleRing",
     "RingReader",
@@ -46,46 +49,63 @@ __all__ = [
 ]
 
 JOINTS: tuple[str, ...] = ("hip", "knee")
-"""Joint names of the multi-joint (two-link) leg, in array order."""
+"""Joint names of the two-link leg, in array order (the default per-joint columns)."""
 
 JOINT_FIELDS: tuple[str, ...] = ("theta_h", "theta", "theta_hat", "tau_h", "tau_hat_h", "tau_c", "tau_cmd", "authority")
-"""Per-joint quantities of a multi-joint record; column ``<field>_<joint>`` (as the two-link CSV)."""
-
-JOINT_COLUMNS: tuple[str, ...] = tuple(f"{f}_{j}" for j in JOINTS for f in JOINT_FIELDS)
-"""``theta_h_hip, theta_hip, ..., authority_hip, theta_h_knee, ...`` (NaN in 1-DOF records)."""
+"""Per-joint quantities of a multi-joint record; column ``<field>_<joint>`` (as the per-joint CSV)."""
 
 GAIT_COLUMNS: tuple[str, ...] = ("gait_phase", "stance", "speed")
 """Pilot's gait phase in [0, 2 pi) from its heel strike (simulated pilot; NaN otherwise), foot
 contact (1 stance, 0 swing), walking speed (m/s; NaN without a walking pilot)."""
 
-SAMPLE_DTYPE = np.dtype(
-    [("tick", "<i8"), ("mono", "<f8")]
-    + [(f, "<f8") for f in SAMPLE_FIELDS]
-    + [("gain_seq", "<i8"), ("mode", "<i4"), ("trial", "<i4"), ("period_err", "<f8")]
-    + [(f, "<f8") for f in JOINT_COLUMNS + GAIT_COLUMNS]
-    + [("n_joints", "<i4"), ("_pad", "<i4")]
-)
-"""One record per engine tick (one layout for every leg).
 
-``tick``: tick index within the trial (0, 1, ...); ``mono``: ``time.monotonic()``
-when the record was written (CLOCK_MONOTONIC, comparable across processes);
-then :data:`backend.types.SAMPLE_FIELDS`; ``gain_seq``: sequence number of the
-newest gain command the engine had applied; ``mode``: 1 MIP, 2 SAC (0 unknown);
-``trial``: trial number; ``period_err``: lateness of this tick's wake-up (s).
+def joint_columns(joints: tuple[str, ...]) -> tuple[str, ...]:
+    """``theta_h_<j>, theta_<j>, ..., authority_<j>`` for every joint ``j``, joint by joint."""
+    return tuple(f"{f}_{j}" for j in joints for f in JOINT_FIELDS)
 
-Then the multi-joint part: :data:`JOINT_COLUMNS` and :data:`GAIT_COLUMNS`, and
-``n_joints`` (1: the 1-DOF leg, 2: the two-link leg).  A 1-DOF record has NaN
-in the per-joint columns (:data:`ONE_DOF_TAIL`); a two-link record carries the
-**hip** in the scalar columns (``theta``, ``tau_h``, ...) as well, so that
-1-DOF readers still see a meaningful joint, and ``authority`` is the hip's.
-"""
 
-ONE_DOF_TAIL: tuple = (float("nan"),) * (len(JOINT_COLUMNS) + len(GAIT_COLUMNS)) + (1, 0)
-"""The multi-joint part of a 1-DOF record (append to the 1-DOF fields)."""
+def sample_dtype(joints: tuple[str, ...] = JOINTS) -> np.dtype:
+    """The ring record for a console whose legs have the per-joint columns of ``joints``.
+
+    ``tick``: tick index within the trial (0, 1, ...); ``mono``: ``time.monotonic()``
+    when the record was written (CLOCK_MONOTONIC, comparable across processes);
+    then :data:`backend.types.SAMPLE_FIELDS`; ``gain_seq``: sequence number of the
+    newest gain command the engine had applied; ``mode``: 1 MIP, 2 SAC (0 unknown);
+    ``trial``: trial number; ``period_err``: lateness of this tick's wake-up (s).
+
+    Then the multi-joint part: :func:`joint_columns` of ``joints`` and
+    :data:`GAIT_COLUMNS`, ``n_joints`` (1: the 1-DOF leg) and ``leg`` (the
+    console's code of the trial's leg).  A 1-DOF record has NaN in the per-joint
+    columns; a multi-joint record carries its **first** joint in the scalar
+    columns (``theta``, ``tau_h``, ...) as well, so that 1-DOF readers still see
+    a meaningful joint, and NaN in the columns of joints its leg does not have.
+    """
+    return np.dtype(
+        [("tick", "<i8"), ("mono", "<f8")]
+        + [(f, "<f8") for f in SAMPLE_FIELDS]
+        + [("gain_seq", "<i8"), ("mode", "<i4"), ("trial", "<i4"), ("period_err", "<f8")]
+        + [(f, "<f8") for f in joint_columns(tuple(joints)) + GAIT_COLUMNS]
+        + [("n_joints", "<i4"), ("leg", "<i4")]
+    )
+
+
+def one_dof_tail(joints: tuple[str, ...] = JOINTS, leg: int = 0) -> tuple:
+    """The multi-joint part of a 1-DOF record of :func:`sample_dtype` ``(joints)`` (append to the 1-DOF fields)."""
+    return (float("nan"),) * (len(JOINT_FIELDS) * len(joints) + len(GAIT_COLUMNS)) + (1, leg)
+
+
+JOINT_COLUMNS: tuple[str, ...] = joint_columns(JOINTS)
+"""``theta_h_hip, theta_hip, ..., authority_hip, theta_h_knee, ...`` (NaN in 1-DOF records)."""
+
+SAMPLE_DTYPE = sample_dtype(JOINTS)
+"""The default record (the two-link leg's joints); a console builds its own with :func:`sample_dtype`."""
+
+ONE_DOF_TAIL: tuple = one_dof_tail(JOINTS)
+"""The multi-joint part of a 1-DOF record of :data:`SAMPLE_DTYPE`."""
 
 MODE_CODES = {"mip": 1, "sac": 2}
 
-_MAGIC = 0x6D69706578_6F02  # "mipexo", version 2 (per-joint columns)
+_MAGIC = 0x6D69706578_6F03  # "mipexo", version 3 (per-joint columns generated from the joint names)
 _HDR = 8  # int64 header words: magic, capacity, write count, record size, 4 spare
 
 
@@ -131,12 +151,15 @@ class SampleRing:
         create: create a new segment (the owner unlinks it in :meth:`close`).
         untrack: when attaching, keep the segment out of this process's resource
             tracker (see :func:`attach_shm`).
+        dtype: the record layout (default :data:`SAMPLE_DTYPE`; :func:`sample_dtype`), the same on both sides.
     """
 
-    def __init__(self, capacity: int = 1 << 16, *, name: str | None = None, create: bool = True, untrack: bool = True) -> None:
+    def __init__(self, capacity: int = 1 << 16, *, name: str | None = None, create: bool = True, untrack: bool = True, dtype: np.dtype | None = None) -> None:
+        dtype = SAMPLE_DTYPE if dtype is None else np.dtype(dtype)
+        self.dtype = dtype
         if create:
             cap = 1 << max(4, int(capacity - 1).bit_length())
-            size = _HDR * 8 + cap * SAMPLE_DTYPE.itemsize
+            size = _HDR * 8 + cap * dtype.itemsize
             self.shm = shared_memory.SharedMemory(name=name, create=True, size=size)
         else:
             if name is None:
@@ -149,12 +172,12 @@ class SampleRing:
             self.hdr[:] = 0
             self.hdr[0] = _MAGIC
             self.hdr[1] = cap
-            self.hdr[3] = SAMPLE_DTYPE.itemsize
-        elif self.hdr[0] != _MAGIC or self.hdr[3] != SAMPLE_DTYPE.itemsize:
+            self.hdr[3] = dtype.itemsize
+        elif self.hdr[0] != _MAGIC or self.hdr[3] != dtype.itemsize:
             raise ValueError(f"shared memory {name!r} is not a mipexo sample ring of this version")
         self.capacity = int(self.hdr[1])
         self.mask = self.capacity - 1
-        self.records = np.ndarray((self.capacity,), dtype=SAMPLE_DTYPE, buffer=buf, offset=_HDR * 8)
+        self.records = np.ndarray((self.capacity,), dtype=dtype, buffer=buf, offset=_HDR * 8)
 
     @property
     def name(self) -> str:

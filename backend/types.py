@@ -42,9 +42,11 @@ class PlantState:
     gait_event: int = 0
     """1 on the tick a heel strike (start of a gait cycle) was detected, else 0."""
     stance: bool = False
-    """True while the foot is on the ground (plantar sensor)."""
+    """True while the foot is on the ground (plantar sensor); the foot whose heel strikes are the gait events."""
     status: int = STATUS_OK
     """Bit field of STATUS_* flags raised by the plant."""
+    contact: tuple | None = None
+    """Legs with several feet: each joint's own foot on the ground (a tuple of bools, joint order); None: ``stance`` for every joint."""
 
 
 @dataclass(slots=True)

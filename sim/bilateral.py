@@ -67,9 +67,11 @@ class BilateralGaitPilot:
         """The left foot's contact (the shared gait cycle's heel strikes)."""
         return self.left.contact(t)
 
-    def contact_right(self, t: float) -> bool:
-        h, k, dh, dk = self.left.sample(t, self.offset)
-        return self.left._ankle_dx(h, k, dh, dk) < 0.0
+    def contacts(self, t: float) -> tuple[bool, bool]:
+        """(left, right) foot contact: each foot is on the ground while its ankle moves backwards relative to the hip."""
+        left = self.left
+        h, k, dh, dk = left.sample(t, self.offset)
+        return left.contact(t), left._ankle_dx(h, k, dh, dk) < 0.0
 
     def duration(self, n_cycles: int) -> float:
         return self.left.duration(n_cycles)

@@ -4,7 +4,7 @@ Data: Schwartz, Rozumalski & Trost (2008), "The effect of walking speed on the
 gait of typically developing children", J. Biomech. 41(8):1639-1650: mean and
 SD of sagittal hip and knee angles every 2 % of the gait cycle for five speed
 groups, with each group's dimensionless speed, cadence and step length
-(``assets/gait/``, provenance in ``assets/gait/README.md``).
+(``backend/assets/gait/``, provenance in ``backend/assets/gait/README.md``).
 
 Dimensionless quantities (Hof 1996, as used by Schwartz et al.):
     speed_hat = v / sqrt(g L),   cadence_hat = f_step / sqrt(g / L),
@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from backend.assets import asset_path
 from backend.params import ParameterError, Validated, param
 
 __all__ = [
@@ -49,7 +50,7 @@ __all__ = [
     "SPEED_RANGE",
 ]
 
-GAIT_DIR = Path(__file__).resolve().parent.parent / "assets" / "gait"
+GAIT_DIR = asset_path("gait")
 GROUPS = ("very_slow", "slow", "free", "fast", "very_fast")
 SPEED_RANGE = (0.2, 2.0)
 """Walking speeds (m/s) a GaitPilot accepts."""
@@ -375,7 +376,7 @@ class GaitPilot:
         return {
             "kind": self.name,
             **p.to_dict(),
-            "data": "Schwartz, Rozumalski & Trost 2008, J. Biomech. 41(8):1639-1650 (assets/gait)",
+            "data": "Schwartz, Rozumalski & Trost 2008, J. Biomech. 41(8):1639-1650 (backend/assets/gait)",
             "cadence_law": {"a": a, "b": b, "form": "cadence_hat = a * speed_hat**b"},
             "cadence_steps_per_min": cadence_for_speed(p.speed, p.leg_length, p.g, self.data),
             "stride_period_s": stride_period(p.speed, p.leg_length, p.g, self.data),

@@ -209,6 +209,15 @@ class SimPlant:
             self._cycle = cycle
         return event, False
 
+    def _contacts(self, t: float, stance: bool) -> tuple | None:
+        """Each joint's own foot contact for a pilot with several feet (``contacts(t)``, one per chain), else None."""
+        contacts = getattr(self.pilot, "contacts", None)
+        if contacts is None:
+            return None
+        per_chain = contacts(t)
+        k = self.n_joints // len(per_chain)
+        return tuple(c for c in per_chain for _ in range(k))
+
     # -- sensors ---------------------------------------------------------
     def _measure(self, xh, vh) -> PlantState:
         """What the sensors report, given the pilot's sample (theta_h, dtheta_h) at the plant's time."""
@@ -252,7 +261,7 @@ class SimPlant:
             vm = v + s.velocity_noise * self._rng.standard_normal(n)
         if s.torque_noise:
             taum = tau_h + s.torque_noise * self._rng.standard_normal(n)
-        state = PlantState(t=t, theta=xm, dtheta=vm, theta_h=xh_a, dtheta_h=vh_a, tau_h=taum, gait_event=event, stance=stance)
+        state = PlantState(t=t, theta=xm, dtheta=vm, theta_h=xh_a, dtheta_h=vh_a, tau_h=taum, gait_event=event, stance=stance, contact=self._contacts(t, stance))
         return delayed(self._delay, state, s.delay_ticks)
 
     def energy(self) -> float:

@@ -1,6 +1,6 @@
 """The rig emulator: a SimPlant behind the mipexo CAN protocol, with fault injection.
 
-It plays the ``RIG`` node of ``assets/can/mipexo.dbc``: it takes
+It plays the ``RIG`` node of ``backend/assets/can/mipexo.dbc``: it takes
 TorqueCommand frames (checked with the same codec as the host: CRC, length,
 range, alive counter) and answers with PilotState, GaitEvent (on change and
 every ``gait_every`` steps), RigHeartbeat and JointState, in that order, so
@@ -109,7 +109,7 @@ class RigEmulator(RigFrames):
         bus: an open bus to use (not shut down by :meth:`stop`); otherwise
             one is opened from ``interface``/``channel``.
         config: behaviour (clock, rates, watchdog); ``**options`` override fields.
-        dbc_path: the DBC (default ``assets/can/mipexo.dbc``).
+        dbc_path: the DBC (default ``backend/assets/can/mipexo.dbc``).
     """
 
     def __init__(

@@ -8,7 +8,7 @@ import socket
 import numpy as np
 import pytest
 
-from console.web.two_link_view import URDF_PATH, link_poses, read_leg_geometry
+from console.web.legs_view import URDF_PATH, link_poses, read_leg_geometry
 from sim.two_link import TwoLinkParams
 
 
@@ -37,14 +37,14 @@ def _free_port() -> int:
 
 def test_legs_and_gui_build_on_a_viser_server():
     viser = pytest.importorskip("viser")
-    from console.web.two_link_view import add_two_link_gui, add_two_link_legs
+    from console.web.legs_view import add_joint_gui, add_legs
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        legs = add_two_link_legs(server)
+        legs = add_legs(server)
         legs.update(np.array([0.3, 0.6]), np.array([0.29, 0.61]), np.array([0.31, 0.58]))
         speeds = []
-        gui = add_two_link_gui(server, on_speed=speeds.append)
+        gui = add_joint_gui(server, on_speed=speeds.append)
         t = np.linspace(0, 1, 50)
         cols = {"t": t, **{f"{f}_{j}": np.sin(t) for f in ("theta_h", "theta", "theta_hat", "tau_h") for j in ("hip", "knee")}}
         gui.update(cols, phi=1.0, stance=False)

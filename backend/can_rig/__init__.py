@@ -1,7 +1,7 @@
 """The CAN-connected rig: protocol codec, CanPlant, CAN logging.
 
 Public names only; the work lives in ``_codec``, ``_plant`` and ``_log``.
-See docs/CAN.md for the protocol (assets/can/mipexo.dbc) and the fault policy.
+See docs/CAN.md for the protocol (backend/assets/can/mipexo.dbc) and the fault policy.
 """
 
 from ._codec import (

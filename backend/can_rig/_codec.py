@@ -3,7 +3,7 @@
 Pure functions and small classes, no threads and no bus: the same code runs on
 the host (:class:`~backend.can_rig.CanPlant`) and in the rig emulator.
 
-Every frame of ``assets/can/mipexo.dbc`` carries
+Every frame of ``backend/assets/can/mipexo.dbc`` carries
 
 * ``AliveCounter`` (4 bits): +1 per frame of that ID, mod 16;
 * ``Checksum`` (its last byte): CRC-8 SAE J1850 (poly 0x1D, init 0xFF,
@@ -79,14 +79,10 @@ def frame_crc(frame_id: int, payload: bytes | bytearray | memoryview) -> int:
 
 
 def default_dbc_path() -> Path:
-    """``assets/can/mipexo.dbc`` of this checkout (or a copy installed inside this package)."""
-    repo = Path(__file__).resolve().parents[2] / "assets" / "can" / "mipexo.dbc"
-    if repo.is_file():
-        return repo
-    packaged = resources.files(__package__).joinpath("mipexo.dbc")
-    if packaged.is_file():
-        return Path(str(packaged))
-    raise FileNotFoundError(f"mipexo.dbc not found at {repo} nor inside {__package__}; pass dbc_path=")
+    """The packaged DBC, ``backend/assets/can/mipexo.dbc`` (importlib.resources: a checkout or a wheel)."""
+    from ..assets import asset_path
+
+    return asset_path("can", "mipexo.dbc")
 
 
 def load_dbc(path: str | Path | None = None) -> cantools.database.can.Database:

@@ -83,7 +83,7 @@ class CanPlant(CanPlantIO):
         dt: control period (s).
         config: timing and fault policy; ``**options`` override its fields
             by name (``create_plant("can", watchdog_periods=3)``).
-        dbc_path: the DBC (default ``assets/can/mipexo.dbc``).
+        dbc_path: the DBC (default ``backend/assets/can/mipexo.dbc``).
         bus: an open bus to use instead of opening one (not shut down by
             :meth:`stop`).
         log_path: write every frame sent and received to this python-can log

@@ -259,6 +259,7 @@ class JointPredictor:
 
     def step(self, state: PlantState, dt: float, gains: Gains) -> Prediction:
         th = np.asarray(state.theta, dtype=float)
+        contact = state.contact
         out = []
         for i, j in enumerate(self.joints):  # the leader first: it advances the shared phase
             sub = PlantState(
@@ -269,7 +270,7 @@ class JointPredictor:
                 dtheta_h=_item(state.dtheta_h, i),
                 tau_h=_item(state.tau_h, i),
                 gait_event=state.gait_event,
-                stance=state.stance,
+                stance=state.stance if contact is None else contact[i],
                 status=state.status,
             )
             out.append(j.step(sub, dt, gains))

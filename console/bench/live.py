@@ -177,8 +177,8 @@ def run_live(args) -> dict:
     """
     from playwright.sync_api import sync_playwright
 
-    from console.web.api import ApiServerThread, create_app
     from console.live.runtime import Runtime
+    from console.web.api import ApiServerThread, create_app
     from console.web.view import ConsoleView
 
     duration = float(getattr(args, "duration", None) or 60.0)

@@ -63,7 +63,14 @@ def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
     from sim.pilots import make_pilot
     from sim.plant import SimPlant
-    from sim.rig_emulator import DEFAULT_RT_PRIORITY, RemoteBridge, RemoteRigServer, RigEmulator, freeze_gc, tune_process
+    from sim.rig_emulator import (
+        DEFAULT_RT_PRIORITY,
+        RemoteBridge,
+        RemoteRigServer,
+        RigEmulator,
+        freeze_gc,
+        tune_process,
+    )
 
     prio = DEFAULT_RT_PRIORITY if args.rt_priority is None else args.rt_priority
     if not (0 <= prio <= 99) or args.switch_interval < 0:

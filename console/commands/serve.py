@@ -9,10 +9,13 @@ import sys
 __all__ = ["add_arguments", "run", "parse_plant_args"]
 
 
+from sim.legs import LEG_NAMES  # noqa: E402  (the leg registry names the choices)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", default="sim", help="plant registry name (default: sim, the simulated leg)")
     p.add_argument("--preset", default="rig_like", choices=("rig_like", "paper"), help="simulated leg: rig_like (human-scale, sensor effects) or paper (light bar, ideal sensors)")
-    p.add_argument("--leg", default="1dof", choices=("1dof", "two-link"), help="leg of the trials: 1dof (the knee) or two-link (the HUALEX hip + knee leg walking with the gait pilot, simulated plant only); a trial may ask for the other (default: 1dof)")
+    p.add_argument("--leg", default="1dof", choices=LEG_NAMES, help="leg of the trials: 1dof (the knee), two-link (the HUALEX hip + knee leg walking with the gait pilot) or bilateral (both legs' hip and knee); the walking legs are simulated only; a trial may ask for another (default: 1dof)")
     p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="extra plant constructor argument (repeatable; VALUE parsed as JSON when it can be)")
     p.add_argument("--can-interface", default=None, help="with --plant can: python-can interface (e.g. remote, socketcan, virtual)")
     p.add_argument("--can-channel", default=None, help="with --plant can: python-can channel (e.g. ws://127.0.0.1:54701/, can0)")
@@ -43,9 +46,8 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from backend.params import ParameterError
-
-    from console.web.api import create_app
     from console.live.runtime import Runtime
+    from console.web.api import create_app
     from console.web.view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this

@@ -18,14 +18,16 @@ CSV_COLUMNS = SAMPLE_FIELDS  # t,theta_h,dtheta_h,theta,dtheta,theta_hat,dtheta_
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--leg", choices=("1dof", "two-link"), default="1dof", help="which leg (default: 1dof)")
+    from sim.legs import LEG_NAMES
+
+    p.add_argument("--leg", choices=LEG_NAMES, default="1dof", help="which leg of the registry (default: 1dof)")
     p.add_argument("--controller", choices=CONTROLLER_MODES, default="mip")
-    p.add_argument("--pilot", default="sine", help="sine | multi (1dof), gait (two-link)")
+    p.add_argument("--pilot", default="sine", help="sine | multi (1dof), gait (two-link, bilateral)")
     p.add_argument("--model-error", type=float, default=0.0, metavar="E", help="J_hat = (1-E) J, B_hat = (1-E) B; E in [0, 1)")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
     p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
     p.add_argument("--accel", choices=ACCEL_MODES, default="measured", help="acceleration source of eq. 7 (default measured)")
-    p.add_argument("--speed", type=float, default=1.0, metavar="V", help="two-link: walking speed in m/s")
+    p.add_argument("--speed", type=float, default=1.0, metavar="V", help="walking legs: walking speed in m/s")
     from console.commands.two_link import add_two_link_arguments
 
     add_two_link_arguments(p)
@@ -43,10 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.leg == "two-link":
-        from console.commands.two_link import simulate_two_link
+    if args.leg != "1dof":
+        from console.commands.two_link import simulate_walking
 
-        return simulate_two_link(args)
+        return simulate_walking(args)
     from sim.scenarios import build_engine, metrics, parse_overrides, run_trial
 
     if not (0.0 < args.duration <= 3600.0):

@@ -1,4 +1,4 @@
-"""The two-link HUALEX leg behind ``mipexo simulate --leg two-link`` and ``mipexo reproduce --hualex``.
+"""The walking legs behind ``mipexo simulate --leg {two-link,bilateral}`` and the HUALEX study of ``mipexo reproduce --hualex``.
 
 ``simulate_two_link(args)`` runs one walking trial and writes a per-tick CSV
 (``t`` then, for each joint j in hip, knee: ``theta_h_j, theta_j, theta_hat_j,
@@ -24,7 +24,7 @@ import numpy as np
 
 from backend.params import ParameterError
 
-__all__ = ["simulate_two_link", "reproduce_hualex", "hualex_study", "hualex_report", "add_two_link_arguments", "CSV_LEAD", "CSV_PER_JOINT"]
+__all__ = ["simulate_walking", "simulate_two_link", "reproduce_hualex", "hualex_study", "hualex_report", "add_two_link_arguments", "CSV_LEAD", "CSV_PER_JOINT"]
 
 CSV_LEAD = ("t",)
 CSV_PER_JOINT = ("theta_h", "theta", "theta_hat", "tau_h", "dtheta_h", "dtheta", "dtheta_hat", "tau_hat_h", "tau_c", "tau_cmd", "authority")
@@ -40,8 +40,9 @@ def add_two_link_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed-change", nargs=2, type=float, default=None, metavar=("T", "V"), help="two-link: walk at V m/s from time T")
 
 
-def csv_columns() -> list[str]:
-    return [*CSV_LEAD, *(f"{f}_{j}" for j in JOINT_NAMES for f in CSV_PER_JOINT), *CSV_TAIL]
+def csv_columns(joints: tuple[str, ...] = JOINT_NAMES) -> list[str]:
+    """``t``, then per joint ``theta_h_<j>, theta_<j>, theta_hat_<j>, tau_h_<j>, ...``, then the gait and engine scalars."""
+    return [*CSV_LEAD, *(f"{f}_{j}" for j in joints for f in CSV_PER_JOINT), *CSV_TAIL]
 
 
 def _err(msg: str) -> int:
@@ -49,14 +50,18 @@ def _err(msg: str) -> int:
     return 2
 
 
-def simulate_two_link(args: argparse.Namespace) -> int:
-    """``mipexo simulate --leg two-link --pilot gait --speed V --csv PATH ...``; returns the exit code."""
-    from sim.gait import GaitParams, GaitPilot
-    from sim.two_link import build_two_link_engine, run_two_link, two_link_metrics
+def simulate_walking(args: argparse.Namespace) -> int:
+    """``mipexo simulate --leg {two-link,bilateral} --pilot gait --speed V --csv PATH ...``; returns the exit code."""
+    from sim.legs import leg_spec
+    from sim.metrics import metrics
+    from sim.scenarios import build_engine, run_trial
 
+    leg_name = getattr(args, "leg", "two-link")
+    desc = leg_spec(leg_name)
+    joints = desc.joints
     pilot_kind = getattr(args, "pilot", "gait")
-    if pilot_kind not in ("gait", "sine"):  # "sine" is the lead's 1-DOF default; two-link walks
-        return _err(f"--pilot = {pilot_kind!r} is not allowed with --leg two-link: must be 'gait'")
+    if pilot_kind not in (*desc.pilots, "sine"):  # "sine" is the 1-DOF default; the walking legs walk
+        return _err(f"--pilot = {pilot_kind!r} is not allowed with --leg {leg_name}: must be " + " or ".join(map(repr, desc.pilots)))
     speed = float(getattr(args, "speed", 1.0))
     rate = float(getattr(args, "rate", 1000.0))
     if not (200.0 <= rate <= 2000.0):
@@ -67,23 +72,13 @@ def simulate_two_link(args: argparse.Namespace) -> int:
     mode = getattr(args, "predictor", "ilc") or "ilc"
     for opt in ("rrd", "set"):
         if getattr(args, opt, None):
-            print(f"warning: --{opt} is not supported with --leg two-link yet; ignored", file=sys.stderr)
+            print(f"warning: --{opt} is not supported with --leg {leg_name} yet; ignored", file=sys.stderr)
     try:
-        from sim.two_link import two_link_dmp_params, two_link_predictor_params
-
-        pilot = GaitPilot(GaitParams(speed=speed))
+        pilot = desc.make_pilot(desc.pilots[0], speed=speed)
         change = getattr(args, "speed_change", None)
         if change:
             pilot.set_speed(float(change[1]), float(change[0]))
-        engine = build_two_link_engine(
-            controller=controller,
-            pilot=pilot,
-            model_error=model_error,
-            accel=accel,
-            dt=1.0 / rate,
-            predictor=two_link_predictor_params(mode=mode),
-            dmp=two_link_dmp_params(features="paper" if mode == "paper" else "zu"),
-        )
+        engine = build_engine(leg=leg_name, controller=controller, pilot=pilot, model_error=model_error, accel=accel, dt=1.0 / rate, predictor=mode)
     except ParameterError as exc:
         return _err(str(exc))
     cycles = getattr(args, "cycles", None)
@@ -91,18 +86,19 @@ def simulate_two_link(args: argparse.Namespace) -> int:
     if not (0.0 < duration <= 3600.0):
         return _err(f"--duration = {duration} is not allowed: must be in (0, 3600] s")
     t0 = time.perf_counter()
-    log = run_two_link(engine, duration)
+    log = run_trial(engine, duration)
     wall = time.perf_counter() - t0
     csv = Path(args.csv)
     csv.parent.mkdir(parents=True, exist_ok=True)
     cols = log.columns()
-    names = csv_columns()
+    names = csv_columns(joints)
     np.savetxt(csv, np.column_stack([cols[c] for c in names]), delimiter=",", header=",".join(names), comments="", fmt="%.9g")
-    m = two_link_metrics(log)
+    m = metrics(log)
     pred = engine.predictor
     sidecar = {
         "command": "simulate",
-        "leg": "two-link",
+        "leg": leg_name,
+        "joints": list(joints),
         "controller": controller,
         "model_error": model_error,
         "accel": engine.controller.accel_params.to_dict(),
@@ -125,10 +121,14 @@ def simulate_two_link(args: argparse.Namespace) -> int:
     Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2, default=float))
     print(
         f"{controller} at {speed:g} m/s, {duration:.2f} s, {m['cycles']} gait cycles: "
-        + ", ".join(f"{j} RMSE {m[j]['rmse']:.3g} rad, RMS tau_h {m[j]['tau_h_rms']:.3g} N·m" for j in JOINT_NAMES)
+        + ", ".join(f"{j} RMSE {m[j]['rmse']:.3g} rad, RMS tau_h {m[j]['tau_h_rms']:.3g} N·m" for j in joints)
         + f"  -> {csv}"
     )
     return 0
+
+
+simulate_two_link = simulate_walking
+"""The two-link leg's ``simulate`` (the walking legs share one path)."""
 
 
 # --- Table 2 / Fig. 11 ------------------------------------------------------------------------
@@ -136,14 +136,15 @@ def simulate_two_link(args: argparse.Namespace) -> int:
 
 def _one_run(job: tuple) -> tuple:
     speed, controller, model_error, accel, cycles = job
-    from sim.gait import GaitParams, GaitPilot
-    from sim.two_link import build_two_link_engine, run_two_link, two_link_metrics
+    from sim.legs import leg_spec
+    from sim.metrics import metrics
+    from sim.scenarios import build_engine, run_trial
 
-    pilot = GaitPilot(GaitParams(speed=speed))
-    eng = build_two_link_engine(controller=controller, pilot=pilot, model_error=model_error, accel=accel)
+    pilot = leg_spec("two-link").make_pilot("gait", speed=speed)
+    eng = build_engine(leg="two-link", controller=controller, pilot=pilot, model_error=model_error, accel=accel)
     t0 = time.perf_counter()
-    log = run_two_link(eng, pilot.duration(cycles))
-    m = two_link_metrics(log)
+    log = run_trial(eng, pilot.duration(cycles))
+    m = metrics(log)
     m["fault"] = eng.safety.fault
     m["wall_seconds"] = time.perf_counter() - t0
     m["stride_period_s"] = pilot.period()
@@ -232,7 +233,7 @@ def hualex_study(
         "accel": accel,
         "cycles_per_run": cycles,
         "metric_note": "rmse = RMS of theta_h - theta over the whole run (rad); *_steady: second half of the gait cycles; "
-        "swing/stance from the simulated foot contact; nmse = mse / var(theta_h). The paper's 'nMSE (rad)' behaves like an RMSE (NOTES.md).",
+        "swing/stance from the simulated foot contact; nmse = mse / var(theta_h). The paper's 'nMSE (rad)' behaves like an RMSE (docs/REPRODUCTION.md).",
         "rows": rows,
         "trend": trend,
         "mip_better_everywhere": mip_better,

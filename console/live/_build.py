@@ -8,8 +8,8 @@ from backend.engine import Engine
 from backend.params import ParameterError
 from backend.plant import create_plant
 
-from ._sinks import _Sink, _TwoLinkSink
-from .spec import ACCEL_CUTOFF_HZ, LEGS, TrialSpec
+from ._sinks import RingSink
+from .spec import ACCEL_CUTOFF_HZ, TrialSpec
 
 __all__ = ["build_trial", "settle_heap"]
 
@@ -23,10 +23,11 @@ def settle_heap() -> None:
 
 def build_trial(host, spec: TrialSpec) -> Engine:
     """The engine of one trial for ``host`` (an :class:`~console.live.engine_proc.EngineHost`), warmed up."""
-    if spec.leg == "two-link":
-        return _build_two_link(host, spec)
-    if spec.leg != "1dof":
-        raise ParameterError("leg", spec.leg, "one of " + ", ".join(map(repr, LEGS)))
+    from sim.legs import LEG_NAMES, leg_spec
+
+    leg_desc = leg_spec(spec.leg)  # ParameterError names the registered legs
+    if leg_desc.n_joints > 1:
+        return _build_walking(host, spec, leg_desc, LEG_NAMES.index(spec.leg))
     from backend.control import AccelParams
     from sim.pilots import MultiPilot
     from sim.rig_like import LivePilot, SimLive, preset
@@ -57,49 +58,42 @@ def build_trial(host, spec: TrialSpec) -> Engine:
         learn_async=host.learn_pool.submit,
     )
     engine.safety = host.safety  # one latch across trials
-    engine.sink = _Sink(host.ring, host, plant)
+    engine.sink = RingSink(host.ring, host, plant, joints=leg_desc.joints, ring_joints=host.ring_joints, leg=LEG_NAMES.index(spec.leg))
     _warm_up(host, spec, leg, sensors)
     return engine
 
-def _build_two_link(host, spec: TrialSpec) -> Engine:
-    """The HUALEX leg walking with the gait pilot (docs/HUALEX.md's simulation: uniform rods, ideal sensors)."""
-    from sim.gait import GaitParams, GaitPilot
-    from sim.two_link import (
-        build_two_link_engine,
-        two_link_dmp_params,
-        two_link_predictor_params,
-    )
+def _build_walking(host, spec: TrialSpec, leg_desc, code: int) -> Engine:
+    """A walking leg (two-link, bilateral) with the gait pilot (docs/HUALEX.md's simulation: uniform rods, ideal sensors)."""
+    from sim.scenarios import build_engine
 
     if spec.plant != "sim":
-        raise ParameterError("plant", spec.plant, "'sim' for the two-link leg (no two-link rig plant yet)")
-    if spec.pilot != "gait":
-        raise ParameterError("pilot", spec.pilot, "'gait' for the two-link leg")
+        raise ParameterError("plant", spec.plant, f"'sim' for the {spec.leg} leg (no walking rig plant yet)")
+    if spec.pilot not in leg_desc.pilots:
+        raise ParameterError("pilot", spec.pilot, f"one of {', '.join(map(repr, leg_desc.pilots))} for the {spec.leg} leg")
     sim = dict(spec.sim)
     speed = float(sim.get("speed", 1.0))
-    model_error = float(sim.get("model_error", 0.2))
+    model_error = float(sim.get("model_error", leg_desc.model_error))
 
-    def make(pilot, learn_async=None):
-        eng = build_two_link_engine(
+    def make(learn_async=None):
+        eng = build_engine(
+            leg=spec.leg,
             controller=spec.controller,
-            pilot=pilot,
+            pilot=leg_desc.make_pilot(spec.pilot, speed=speed),
             model_error=model_error,
             gains=host.store if learn_async is not None else None,
-            predictor=two_link_predictor_params(mode=spec.predictor),
-            dmp=two_link_dmp_params(features="paper" if spec.predictor == "paper" else "zu"),
+            predictor=spec.predictor,
             dt=host.dt,
+            learn_async=learn_async,
         )
-        leg = eng.plant.leg.replace(k_c=float(sim.get("k_c", eng.plant.leg.k_c)), k_b=float(sim.get("k_b", eng.plant.leg.k_b)))
-        eng.plant.leg = leg
-        if learn_async is not None:
-            for j in eng.predictor.joints:  # per-joint learning off the control thread
-                j.learn_async = learn_async
+        leg = eng.plant.leg
+        eng.plant.leg = leg.replace(k_c=float(sim.get("k_c", leg.k_c)), k_b=float(sim.get("k_b", leg.k_b)))
         return eng
 
-    engine = make(GaitPilot(GaitParams(speed=speed)), host.learn_pool.submit)
+    engine = make(host.learn_pool.submit)
     engine.safety = host.safety  # one latch across trials
-    engine.sink = _TwoLinkSink(host.ring, host, engine.plant)
+    engine.sink = RingSink(host.ring, host, engine.plant, joints=leg_desc.joints, ring_joints=host.ring_joints, leg=code)
     try:  # warm-up: past the first learned gait cycle, offline (see _warm_up)
-        warm = make(GaitPilot(GaitParams(speed=speed)))
+        warm = make()
         warm.start()
         warm.run_lockstep(int(1.2 * warm.plant.pilot.period() / host.dt) + 50)
         warm.stop()
@@ -107,6 +101,7 @@ def _build_two_link(host, spec: TrialSpec) -> Engine:
         pass
     settle_heap()
     return engine
+
 
 def _warm_up(host, spec: TrialSpec, leg, sensors) -> None:
     """Run the same controller and predictor offline (lockstep, simulated leg) past the first gait cycle.

@@ -1,127 +1,93 @@
-"""Engine sinks: one shared-memory ring record per tick (runs on the control thread: no allocation beyond one tuple)."""
+"""The engine sink: one shared-memory ring record per tick, for a leg of any number of joints.
+
+Runs on the control thread: one tuple per tick, no numpy allocation for the
+1-DOF leg; a multi-joint leg costs a few ``tolist()`` calls.  The record layout
+is ``backend.telemetry.sample_dtype(ring_joints)``; the trial's joints fill
+their own per-joint columns, the others stay NaN.
+"""
 
 from __future__ import annotations
 
 import time
 
-from backend.telemetry import ONE_DOF_TAIL, SampleRing
+from backend.telemetry import JOINT_FIELDS, SampleRing, one_dof_tail
 from backend.types import Command, PlantState, Prediction
 
-__all__ = ["_Sink", "_TwoLinkSink"]
+__all__ = ["RingSink"]
+
+_NAN = float("nan")
+_TWO_PI = 2.0 * 3.141592653589793
 
 
-class _Sink:
-    """Engine sink: one ring record per tick (ground truth of a simulated plant where it has one)."""
-
-    __slots__ = ("ring", "host", "truth_of", "mono")
-
-    def __init__(self, ring: SampleRing, host: object, plant) -> None:
-        self.ring = ring
-        self.host = host
-        self.truth_of = plant if hasattr(plant, "truth") else None
-        self.mono = time.monotonic
-
-    def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
-        h = self.host
-        tr = self.truth_of.truth if self.truth_of is not None else state
-        self.ring.publish(
-            (
-                h.engine.ticks,
-                self.mono(),
-                state.t,
-                tr.theta_h,
-                tr.dtheta_h,
-                tr.theta,
-                tr.dtheta,
-                pred.theta_hat,
-                pred.dtheta_hat,
-                tr.tau_h,
-                cmd.tau_hat_h,
-                cmd.tau_c,
-                cmd.tau,
-                pred.phi,
-                pred.authority,
-                state.gait_event,
-                fault,
-                h.gain_seq,
-                h.mode_code,
-                h.trial,
-                h.clock.last_err,
-            )
-            + ONE_DOF_TAIL
-        )
+def _vec(v, n: int) -> list:
+    """Per-joint floats of a value (an array of shape (n,), or a scalar for every joint)."""
+    if isinstance(v, (int, float)):
+        return [float(v)] * n
+    return v.tolist()
 
 
-class _TwoLinkSink:
-    """Engine sink of the two-link leg: the hip in the scalar columns, both joints in the per-joint ones.
+class RingSink:
+    """Engine sink: one ring record per tick (ground truth of a simulated plant where it has one).
 
-    Per tick: a few ``tolist()`` calls and one tuple (~12 µs with the ring store); the pilot's gait
-    phase is one bisect + a few multiplications.
+    Args:
+        ring: the shared-memory ring (its dtype has the per-joint columns of ``ring_joints``).
+        host: the engine host (tick count, gain sequence, mode, trial, clock).
+        plant: the trial's plant.
+        joints: the trial's joint names (one name: the 1-DOF leg).
+        ring_joints: the joint names of the ring's per-joint columns.
+        leg: the trial leg's code in the record's ``leg`` column.
     """
 
-    __slots__ = ("ring", "host", "truth_of", "pilot", "mono")
+    __slots__ = ("ring", "host", "truth_of", "pilot", "mono", "n", "slots", "width", "tail", "leg")
 
-    def __init__(self, ring: SampleRing, host: object, plant) -> None:
+    def __init__(self, ring: SampleRing, host, plant, *, joints: tuple[str, ...], ring_joints: tuple[str, ...], leg: int = 0) -> None:
         self.ring = ring
         self.host = host
         self.truth_of = plant if hasattr(plant, "truth") else None
-        self.pilot = getattr(plant, "pilot", None) if hasattr(getattr(plant, "pilot", None), "phase") else None
+        pilot = getattr(plant, "pilot", None)
+        self.pilot = pilot if hasattr(pilot, "phase") and hasattr(type(pilot), "speed") else None
         self.mono = time.monotonic
+        self.n = len(joints)
+        self.slots = [ring_joints.index(j) * len(JOINT_FIELDS) for j in joints] if self.n > 1 else []
+        self.width = len(JOINT_FIELDS) * len(ring_joints)
+        self.tail = one_dof_tail(ring_joints, leg)
+        self.leg = leg
 
     def __call__(self, state: PlantState, pred: Prediction, cmd: Command, fault: int) -> None:
         h = self.host
         tr = self.truth_of.truth if self.truth_of is not None else state
-        th_h, th, th_hat, tau_h = _pair(tr.theta_h), _pair(tr.theta), _pair(pred.theta_hat), _pair(tr.tau_h)
-        tau_hat, tau_c, tau, auth = _pair(cmd.tau_hat_h), _pair(cmd.tau_c), _pair(cmd.tau), _pair(pred.authority)
+        if self.n == 1:
+            self.ring.publish(
+                (
+                    h.engine.ticks, self.mono(), state.t,
+                    tr.theta_h, tr.dtheta_h, tr.theta, tr.dtheta, pred.theta_hat, pred.dtheta_hat,
+                    tr.tau_h, cmd.tau_hat_h, cmd.tau_c, cmd.tau, pred.phi, pred.authority,
+                    state.gait_event, fault, h.gain_seq, h.mode_code, h.trial, h.clock.last_err,
+                )
+                + self.tail
+            )
+            return
+        n = self.n
+        # per joint, in JOINT_FIELDS order: theta_h, theta, theta_hat, tau_h, tau_hat_h, tau_c, tau_cmd, authority
+        cols = [_vec(v, n) for v in (tr.theta_h, tr.theta, pred.theta_hat, tr.tau_h, cmd.tau_hat_h, cmd.tau_c, cmd.tau, pred.authority)]
+        block = [_NAN] * self.width
+        for k, base in enumerate(self.slots):
+            for f, c in enumerate(cols):
+                block[base + f] = c[k]
         pil = self.pilot
         if pil is not None:
             gait_phase = pil.phase(state.t) % _TWO_PI
             speed = pil.speed
         else:
             gait_phase = speed = _NAN
-        stance = 1.0 if (tr.stance if hasattr(tr, "stance") else state.stance) else 0.0
-        dth_h, dth, dth_hat = _pair(tr.dtheta_h), _pair(tr.dtheta), _pair(pred.dtheta_hat)
+        stance = 1.0 if state.stance else 0.0
+        th_h, th, th_hat, tau_h, tau_hat, tau_c, tau, auth = (c[0] for c in cols)
         self.ring.publish(
             (
-                h.engine.ticks,
-                self.mono(),
-                state.t,
-                th_h[0],
-                dth_h[0],
-                th[0],
-                dth[0],
-                th_hat[0],
-                dth_hat[0],
-                tau_h[0],
-                tau_hat[0],
-                tau_c[0],
-                tau[0],
-                pred.phi,
-                auth[0],
-                state.gait_event,
-                fault,
-                h.gain_seq,
-                h.mode_code,
-                h.trial,
-                h.clock.last_err,
-                th_h[0], th[0], th_hat[0], tau_h[0], tau_hat[0], tau_c[0], tau[0], auth[0],
-                th_h[1], th[1], th_hat[1], tau_h[1], tau_hat[1], tau_c[1], tau[1], auth[1],
-                gait_phase,
-                stance,
-                speed,
-                2,
-                0,
+                h.engine.ticks, self.mono(), state.t,
+                th_h, _vec(tr.dtheta_h, n)[0], th, _vec(tr.dtheta, n)[0], th_hat, _vec(pred.dtheta_hat, n)[0],
+                tau_h, tau_hat, tau_c, tau, pred.phi, auth,
+                state.gait_event, fault, h.gain_seq, h.mode_code, h.trial, h.clock.last_err,
+                *block, gait_phase, stance, speed, n, self.leg,
             )
         )
-
-
-_NAN = float("nan")
-_TWO_PI = 2.0 * 3.141592653589793
-
-
-def _pair(v) -> tuple[float, float]:
-    """(hip, knee) floats of a per-joint value (an array of shape (2,), or a scalar for both)."""
-    if isinstance(v, (int, float)):
-        return (float(v), float(v))
-    a = v.tolist()
-    return (a[0], a[1])

@@ -1,8 +1,9 @@
 """The engine process: one Engine on a real-time clock, fed by commands, publishing to the ring.
 
 Started by :class:`console.live.runtime.Runtime` with ``multiprocessing`` (spawn).
-It runs the 1-DOF leg (``sim.scenarios.build_engine``) or the two-link HUALEX
-leg (``sim.two_link.build_two_link_engine``), chosen per trial (``TrialSpec.leg``).
+It runs any leg of the registry (``sim.legs``: the 1-DOF knee, the two-link
+HUALEX leg, both legs), built by ``sim.scenarios.build_engine`` and chosen per
+trial (``TrialSpec.leg``).
 Threads:
 
 * the **control thread** (the process's main thread) waits for each absolute
@@ -41,7 +42,13 @@ from backend.heartbeat import Heartbeat
 from backend.params import ParameterError
 from backend.realtime import RealtimeClock, try_realtime
 from backend.safety import Safety
-from backend.telemetry import MODE_CODES, CommandServer, SampleRing, StatusBlock
+from backend.telemetry import (
+    MODE_CODES,
+    CommandServer,
+    SampleRing,
+    StatusBlock,
+    sample_dtype,
+)
 
 from ._build import build_trial
 from .spec import ACCEL_CUTOFF_HZ, LEGS, EngineConfig, TrialSpec
@@ -54,7 +61,8 @@ class EngineHost:
 
     def __init__(self, cfg: EngineConfig, rx, tx) -> None:
         self.cfg = cfg
-        self.ring = SampleRing(name=cfg.ring_name, create=False, untrack=False)
+        self.ring_joints = tuple(cfg.joints)
+        self.ring = SampleRing(name=cfg.ring_name, create=False, untrack=False, dtype=sample_dtype(self.ring_joints))
         self.status = StatusBlock(name=cfg.status_name, create=False, untrack=False)
         self.clock = RealtimeClock(cfg.rate, spin=cfg.spin)
         self.dt = self.clock.period

@@ -14,8 +14,8 @@ __all__ = ["History"]
 class History:
     """The newest ``capacity`` ring records (for plots and the WebSocket)."""
 
-    def __init__(self, capacity: int) -> None:
-        self.buf = np.zeros(capacity, dtype=SAMPLE_DTYPE)
+    def __init__(self, capacity: int, dtype: np.dtype = SAMPLE_DTYPE) -> None:
+        self.buf = np.zeros(capacity, dtype=dtype)
         self.n = 0
         self.lock = threading.Lock()
 

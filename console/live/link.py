@@ -23,9 +23,9 @@ import numpy as np
 from backend.safety import FAULT_CODES
 from backend.telemetry import CommandClient, CommandError, SampleRing, StatusBlock
 
-from .spec import EngineConfig
 from .events import Conflict, Event
 from .knobs import FAULT_NAMES
+from .spec import RING_JOINTS, EngineConfig
 
 __all__ = ["EngineLink"]
 
@@ -39,7 +39,7 @@ class EngineLink:
         if self.started:
             return self
         tag = secrets.token_hex(4)
-        self.ring = SampleRing(1 << 16, name=f"mipexo-ring-{os.getpid()}-{tag}")
+        self.ring = SampleRing(1 << 16, name=f"mipexo-ring-{os.getpid()}-{tag}", dtype=self.sample_dtype)
         self.status_block = StatusBlock(name=f"mipexo-status-{os.getpid()}-{tag}")
         ctx = mp.get_context("spawn")
         cmd_rx, cmd_tx = ctx.Pipe(duplex=False)
@@ -50,6 +50,7 @@ class EngineLink:
             rate=self.rate,
             heartbeat_timeout=self.heartbeat_timeout,
             orphan_grace=self.orphan_grace,
+            joints=RING_JOINTS,
         )
         from . import engine_proc
 

@@ -32,9 +32,9 @@ import numpy as np
 from backend.gains import GainStore
 from backend.params import ParameterError
 from backend.realtime import RATE_MAX, RATE_MIN
-from backend.telemetry import CommandClient, SampleRing, StatusBlock
+from backend.telemetry import CommandClient, SampleRing, StatusBlock, sample_dtype
+from sim.legs import leg_spec
 
-from .spec import LEGS
 from .events import Conflict, Event, EventLog
 from .history import History
 from .knobs import (
@@ -47,6 +47,7 @@ from .knobs import (
     SimKnobs,
 )
 from .link import EngineLink
+from .spec import LEGS, RING_JOINTS
 from .trials import TrialLifecycle
 
 __all__ = ["Runtime", "LiveStore", "Event", "Conflict", "SimKnobs", "CONTROLLERS", "PILOTS", "PREDICTORS", "LEGS", "TWO_LINK_MODEL_ERROR"]
@@ -64,7 +65,7 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
         record: record trials from the start.
         heartbeat_timeout: engine goes safe after this long without a heartbeat (s).
         history_s: seconds of samples kept for plots.
-        leg: the default leg of trials, "1dof" or "two-link" (a trial may ask for the other).
+        leg: the default leg of trials, a leg of the registry: "1dof", "two-link", "bilateral" (a trial may ask for another).
     """
 
     def __init__(
@@ -101,12 +102,14 @@ class Runtime(EngineLink, TrialLifecycle, KnobSync, EventLog):
         self.orphan_grace = orphan_grace
         self.gains = GainStore()
         self.leg = leg
-        self.sim = LiveStore(SimKnobs(model_error=TWO_LINK_MODEL_ERROR) if leg == "two-link" else SimKnobs())
+        self.sim = LiveStore(SimKnobs(model_error=leg_spec(leg).model_error) if leg_spec(leg).n_joints > 1 else SimKnobs())
         self.controller = "mip"
         self.pilot = "sine"
         self.predictor = "ilc"
         self._init_events()
-        self.history = History(int(history_s * self.rate))
+        self.sample_dtype = sample_dtype(RING_JOINTS)
+        """The ring record: per-joint columns for every leg of the registry (backend.telemetry.sample_dtype)."""
+        self.history = History(int(history_s * self.rate), self.sample_dtype)
         self._lock = threading.RLock()
         self._trial: dict | None = None
         self._last_trial: dict | None = None

@@ -4,13 +4,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["EngineConfig", "TrialSpec", "ACCEL_CUTOFF_HZ", "LEGS"]
+__all__ = ["EngineConfig", "TrialSpec", "ACCEL_CUTOFF_HZ", "LEGS", "RING_JOINTS"]
 
 ACCEL_CUTOFF_HZ = 50.0
 """Low-pass on the measured acceleration of eq. 7 in live trials (a rig filters it; see sim/rig_like.py)."""
 
-LEGS = ("1dof", "two-link")
-"""Legs the engine can run: the 1-DOF knee (sim.scenarios) and the HUALEX two-link leg (sim.two_link)."""
+def _legs() -> tuple[str, ...]:
+    from sim.legs import LEG_NAMES
+
+    return LEG_NAMES
+
+
+LEGS: tuple[str, ...] = _legs()
+"""Legs the engine can run: every leg of the registry (sim.legs): "1dof", "two-link", "bilateral"."""
+
+
+def _ring_joints() -> tuple[str, ...]:
+    from sim.legs import ALL_JOINTS
+
+    return ALL_JOINTS
+
+
+RING_JOINTS: tuple[str, ...] = _ring_joints()
+"""The per-joint columns of the live ring: every multi-joint leg's joints (``backend.telemetry.sample_dtype``)."""
 
 
 @dataclass(frozen=True)
@@ -25,6 +41,8 @@ class EngineConfig:
     rt_priority: int = 50
     spin: float = 0.0
     status_every: int = 50
+    joints: tuple = RING_JOINTS
+    """Joint names of the ring's per-joint columns (``backend.telemetry.sample_dtype``)."""
 
 
 @dataclass(frozen=True)
@@ -41,5 +59,5 @@ class TrialSpec:
     gains: dict = field(default_factory=dict)
     gain_seq: int = 0
     leg: str = "1dof"
-    """"1dof" or "two-link" (the HUALEX leg walking with the gait pilot, sim.two_link)."""
+    """A leg of the registry (sim.legs): "1dof", or a walking leg ("two-link", "bilateral") with the gait pilot."""
 

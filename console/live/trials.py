@@ -12,10 +12,11 @@ from pathlib import Path
 
 from backend.params import ParameterError
 from backend.telemetry import CommandError
+from sim.legs import leg_spec
 
-from .spec import LEGS, TrialSpec
 from .events import Conflict, Event
 from .knobs import CONTROLLERS, PILOTS, PREDICTORS
+from .spec import TrialSpec
 
 __all__ = ["TrialLifecycle"]
 
@@ -41,28 +42,28 @@ class TrialLifecycle:
     ) -> dict:
         """Start a trial; raises Conflict if one is running or a fault is latched, ParameterError on bad names.
 
-        ``leg`` ("1dof" or "two-link", default: the console's) picks the leg; the
-        two-link leg walks with the gait pilot at ``speed`` (m/s, default: the
-        simulation knob ``speed``, which this sets).
+        ``leg`` (a leg of the registry, default: the console's) picks the leg; a
+        walking leg (two-link, bilateral) walks with the gait pilot at ``speed``
+        (m/s, default: the simulation knob ``speed``, which this sets).
         """
         leg = leg or self.leg
-        if leg not in LEGS:
-            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
+        desc = leg_spec(leg)  # ParameterError names the registered legs
+        walking = desc.n_joints > 1
         controller = controller or self.controller
-        if leg == "two-link":
-            if pilot not in (None, "gait"):
-                raise ParameterError("pilot", pilot, "'gait' for the two-link leg")
-            pilot = "gait"
+        if walking:
+            if pilot not in (None, *desc.pilots):
+                raise ParameterError("pilot", pilot, " or ".join(map(repr, desc.pilots)) + f" for the {leg} leg")
+            pilot = pilot or desc.pilots[0]
         else:
             pilot = pilot or self.pilot
         predictor = predictor or self.predictor
         plant = plant or self.plant
         if controller not in CONTROLLERS:
             raise ParameterError("controller", controller, "one of " + ", ".join(map(repr, CONTROLLERS)))
-        if leg == "1dof" and pilot not in PILOTS:
+        if not walking and pilot not in PILOTS:
             raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, PILOTS)))
-        if leg == "two-link" and plant != "sim":
-            raise ParameterError("leg", leg, "'1dof' with this plant (the two-link leg is simulated only)")
+        if walking and plant != "sim":
+            raise ParameterError("leg", leg, f"'1dof' with this plant (the {leg} leg is simulated only)")
         if predictor not in PREDICTORS:
             raise ParameterError("predictor", predictor, "one of " + ", ".join(map(repr, PREDICTORS)))
         if plant != self.plant:
@@ -102,7 +103,7 @@ class TrialLifecycle:
                 "predictor": predictor,
                 "plant": plant,
                 "leg": leg,
-                "preset": self.preset if plant == "sim" and leg == "1dof" else None,
+                "preset": self.preset if plant == "sim" and not walking else None,
                 "started": time.time(),
                 "rate": self.rate,
                 "recording": None,
@@ -124,9 +125,9 @@ class TrialLifecycle:
                 raise Conflict(str(exc)) from exc
             self._trial_no = no
             self.controller, self.predictor = controller, predictor
-            if leg == "1dof":
+            if not walking:
                 self.pilot = pilot
-            walk = f" at {self.sim.current.speed:g} m/s" if leg == "two-link" else ""
+            walk = f" at {self.sim.current.speed:g} m/s" if walking else ""
             self._emit(Event(time.time(), "trial", source, f"trial {trial_id} started ({controller}, {leg} leg, {pilot} pilot{walk}, {plant})", {"id": trial_id, "leg": leg}))
             return dict(self._trial)
 
@@ -137,12 +138,13 @@ class TrialLifecycle:
         meta["gains"] = self.gains.current.to_dict()
         meta["sim"] = self.sim.current.to_dict()
         meta["leg_kind"] = meta.get("leg", "1dof")
-        if meta["leg_kind"] == "two-link":
+        desc = leg_spec(meta["leg_kind"])
+        meta["joints"] = list(desc.joints)
+        if desc.n_joints > 1:
             from sim.gait import GaitParams
-            from sim.two_link import TwoLinkParams
 
             s = self.sim.current
-            meta["leg"] = TwoLinkParams().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
+            meta["leg"] = desc.default_params().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
             meta["sensors"] = "ideal (docs/HUALEX.md)"
             meta["pilot_params"] = GaitParams(speed=s.speed).to_dict()
             meta["model_error"] = s.model_error
@@ -219,10 +221,8 @@ class TrialLifecycle:
 
     def set_leg(self, leg: str, *, source: str = "api") -> None:
         """The default leg of the next trial (not while a trial runs)."""
-        if leg not in LEGS:
-            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
-        if leg == "two-link" and self.plant != "sim":
-            raise ParameterError("leg", leg, "'1dof' with this plant (the two-link leg is simulated only)")
+        if leg_spec(leg).n_joints > 1 and self.plant != "sim":
+            raise ParameterError("leg", leg, f"'1dof' with this plant (the {leg} leg is simulated only)")
         self.leg = leg
 
     def set_controller(self, mode: str, *, source: str = "api") -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-__all__ = ["trial_blueprint", "ENTITY"]
+__all__ = ["trial_blueprint", "ENTITY", "PLOTTED", "plotted_for"]
 
 ENTITY = {
     "legs": "/legs",
@@ -22,10 +22,43 @@ ENTITY = {
 """Entity roots of a trial recording."""
 
 
-def trial_blueprint(leg: str = "1dof") -> rrb.Blueprint:
-    """The layout for a 1-DOF (``"1dof"``) or a two-link (``"two-link"``) trial."""
-    if leg == "two-link":
-        return _two_link_blueprint()
+PLOTTED = {
+    "angles": ("theta_h", "theta", "theta_hat"),
+    "torques": ("tau_h", "tau_hat_h", "tau_c", "tau_cmd"),
+    "state": ("phi", "authority", "fault", "gait_event", "mode", "period_err"),
+}
+"""The 1-DOF layout: ring fields recorded every tick; entity ``/<root>`` holds one Scalars instance per field, in this order
+(``period_err`` in µs).  :func:`console.recording.recorder.read_scalars` addresses them as ``/<root>/<field>``."""
+
+
+def plotted_for(joints: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """What a trial of a leg with these joints records every tick: the one layout, generated from the joint names.
+
+    One joint: :data:`PLOTTED`.  Several: per joint ``<joint>/angles`` and
+    ``<joint>/torques`` (named like the CSV: ``theta_h_hip`` ...), the gait
+    (pilot's phase in rad, foot contact, walking speed, predictor authority per
+    joint) and the engine state; the scalar columns carry the first joint, already
+    in ``/<joint>/*``, so they are not recorded twice.
+    """
+    if len(joints) <= 1:
+        return dict(PLOTTED)
+    out: dict[str, tuple[str, ...]] = {}
+    for j in joints:
+        out[f"{j}/angles"] = (f"theta_h_{j}", f"theta_{j}", f"theta_hat_{j}")
+        out[f"{j}/torques"] = (f"tau_h_{j}", f"tau_hat_h_{j}", f"tau_c_{j}", f"tau_cmd_{j}")
+    out["gait"] = ("gait_phase", "stance", "speed", *(f"authority_{j}" for j in joints))
+    out["state"] = PLOTTED["state"]
+    return out
+
+
+def trial_blueprint(leg: str = "1dof", joints: tuple[str, ...] | None = None) -> rrb.Blueprint:
+    """The layout of a trial of ``leg`` (its ``joints``: one -> the 1-DOF layout; several -> per-joint views)."""
+    if joints is None:
+        from sim.legs import leg_spec
+
+        joints = leg_spec(leg).joints
+    if len(joints) > 1:
+        return _joint_blueprint(tuple(joints))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -52,27 +85,28 @@ def trial_blueprint(leg: str = "1dof") -> rrb.Blueprint:
     )
 
 
-def _two_link_blueprint() -> rrb.Blueprint:
-    """Two-link trial: legs and log on the left; hip and knee angles and torques, gait and state on the right."""
+def _joint_blueprint(joints: tuple[str, ...]) -> rrb.Blueprint:
+    """A walking leg: legs and log on the left; per-joint angles and torques, gait and gains on the right."""
+    far = 2.6 if len(joints) <= 2 else 3.2
+    angle_views = [rrb.TimeSeriesView(name=f"{j.replace('_', ' ')} (rad): theta_h, theta, theta_hat", origin=f"/{j}/angles") for j in joints]
+    torque_views = [rrb.TimeSeriesView(name=f"{j.replace('_', ' ')} torques (N·m)", origin=f"/{j}/torques") for j in joints]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial3DView(
                     name="legs",
                     origin=ENTITY["legs"],
-                    eye_controls=rrb.EyeControls3D(position=(0.0, -2.6, -0.45), look_target=(0.0, 0.0, -0.45), eye_up=(0.0, 0.0, 1.0)),
+                    eye_controls=rrb.EyeControls3D(position=(0.0, -far, -0.45), look_target=(0.0, 0.0, -0.45), eye_up=(0.0, 0.0, 1.0)),
                 ),
                 rrb.TextLogView(name="gain changes and events", origin=ENTITY["log"]),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="hip (rad): theta_h, theta, theta_hat", origin="/hip/angles"),
-                rrb.TimeSeriesView(name="knee (rad): theta_h, theta, theta_hat", origin="/knee/angles"),
-                rrb.TimeSeriesView(name="hip torques (N·m)", origin="/hip/torques"),
-                rrb.TimeSeriesView(name="knee torques (N·m)", origin="/knee/torques"),
+                *angle_views,
+                *torque_views,
                 rrb.TimeSeriesView(name="gait: phase, stance, speed, authority", origin="/gait"),
                 rrb.TimeSeriesView(name="gains", origin=ENTITY["gains"]),
-                row_shares=[3, 3, 2, 2, 2, 2],
+                row_shares=[3] * len(joints) + [2] * len(joints) + [2, 2],
             ),
             column_shares=[2, 3],
         ),

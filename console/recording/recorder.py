@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import threading
 import time
 from pathlib import Path
@@ -27,29 +26,12 @@ from typing import Iterable
 import numpy as np
 import rerun as rr
 
-from .blueprint import ENTITY, trial_blueprint
+from .blueprint import ENTITY, PLOTTED, plotted_for, trial_blueprint
 
 __all__ = ["TrialRecorder", "salvage_rrd", "read_scalars", "PLOTTED", "PLOTTED_TWO_LINK"]
 
-PLOTTED = {
-    "angles": ("theta_h", "theta", "theta_hat"),
-    "torques": ("tau_h", "tau_hat_h", "tau_c", "tau_cmd"),
-    "state": ("phi", "authority", "fault", "gait_event", "mode", "period_err"),
-}
-"""Ring fields recorded every tick: entity ``/<root>`` holds one Scalars instance per field, in this order
-(``period_err`` in µs).  :func:`read_scalars` addresses them as ``/<root>/<field>``."""
-
-PLOTTED_TWO_LINK = {
-    "hip/angles": ("theta_h_hip", "theta_hip", "theta_hat_hip"),
-    "hip/torques": ("tau_h_hip", "tau_hat_h_hip", "tau_c_hip", "tau_cmd_hip"),
-    "knee/angles": ("theta_h_knee", "theta_knee", "theta_hat_knee"),
-    "knee/torques": ("tau_h_knee", "tau_hat_h_knee", "tau_c_knee", "tau_cmd_knee"),
-    "gait": ("gait_phase", "stance", "speed", "authority_hip", "authority_knee"),
-    "state": PLOTTED["state"],
-}
-"""What a two-link trial records every tick instead of :data:`PLOTTED` (the scalar columns carry
-the hip there, already in ``/hip/*``): per-joint angles and torques named like the CSV, the gait
-(pilot's phase in rad, foot contact, walking speed, predictor authority per joint) and the engine state."""
+PLOTTED_TWO_LINK = plotted_for(("hip", "knee"))
+"""What a two-link trial records every tick instead of :data:`PLOTTED` (:func:`console.recording.blueprint.plotted_for`)."""
 
 _COLORS = {
     "theta_h": (120, 120, 120),
@@ -60,6 +42,14 @@ _COLORS = {
     "tau_c": (44, 160, 44),
     "tau_cmd": (31, 119, 180),
 }
+
+
+def _field_of(name: str, joints: tuple[str, ...]) -> str:
+    """``tau_h_left_hip`` -> ``tau_h`` (the colour key of a per-joint column)."""
+    for j in joints:
+        if name.endswith("_" + j):
+            return name[: -len(j) - 1]
+    return name
 
 
 def _quat_about_axis(axis, theta: np.ndarray) -> np.ndarray:
@@ -88,8 +78,9 @@ class TrialRecorder:
         leg_length: drawn leg length (m).
         leg_rate: rate of the 3D leg poses (Hz).
         dt: control period (s), to decimate the leg poses.
-        leg: "1dof" (:data:`PLOTTED`, one link) or "two-link" (:data:`PLOTTED_TWO_LINK`,
-            thigh and shank drawn from ``assets/urdf/leg_two_link.urdf``).
+        leg: a leg of the registry (``sim.legs``): its joint names give the layout
+            (:func:`~console.recording.blueprint.plotted_for`), its URDF the drawn
+            chains (thigh and shank per chain); the 1-DOF leg is one link.
     """
 
     def __init__(
@@ -103,20 +94,24 @@ class TrialRecorder:
         dt: float = 1e-3,
         leg: str = "1dof",
     ) -> None:
-        if leg not in ("1dof", "two-link"):
-            raise ValueError(f"leg = {leg!r}: must be '1dof' or 'two-link'")
-        self.leg = leg
-        self.plotted = PLOTTED_TWO_LINK if leg == "two-link" else PLOTTED
-        self.geom = None
-        if leg == "two-link":
-            from console.web.two_link_view import read_leg_geometry
+        from sim.legs import leg_spec
 
-            self.geom = read_leg_geometry()
+        desc = leg_spec(leg)
+        self.leg = leg
+        self.joints = desc.joints
+        self.plotted = plotted_for(desc.joints)
+        self.chains: list = []  # [(entity root, geometry, joint names)] of a walking leg
+        if desc.n_joints > 1:
+            from backend.assets import asset_path
+            from console.web.legs_view import read_chains
+
+            for k, (pre, g) in enumerate(read_chains(asset_path("urdf", desc.urdf))):
+                self.chains.append((pre.rstrip("_"), g, desc.joints[2 * k : 2 * k + 2]))
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.trial_id = trial_id
         self.rec = rr.RecordingStream("mipexo", recording_id=trial_id)
-        self.rec.save(str(self.path), default_blueprint=trial_blueprint(leg))
+        self.rec.save(str(self.path), default_blueprint=trial_blueprint(leg, desc.joints))
         self._lock = threading.Lock()
         self._pending: list[np.ndarray] = []
         self._every = max(1, int(round(1.0 / (leg_rate * dt))))
@@ -136,18 +131,21 @@ class TrialRecorder:
         rec = self.rec
         rec.log(ENTITY["info"], rr.TextDocument("```json\n" + json.dumps(meta, indent=2, default=str) + "\n```", media_type=rr.MediaType.MARKDOWN), static=True)
         for root, names in self.plotted.items():
-            colors = [_COLORS.get(n.removesuffix("_hip").removesuffix("_knee"), (127, 127, 127)) for n in names]
+            colors = [_COLORS.get(_field_of(n, self.joints), (127, 127, 127)) for n in names]
             rec.log(f"/{root}", rr.SeriesLines(names=list(names), colors=colors), static=True)
         legs = ENTITY["legs"]
         rec.log(legs, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         strip = [[0.0, 0.0, 0.0], [0.0, 0.0, -L]]
         for name, color, radius in (("pilot", (150, 150, 150, 120), 0.012), ("exo", (31, 119, 180, 255), 0.02), ("pred", (255, 127, 14, 150), 0.01)):
-            if self.geom is None:
+            if not self.chains:
                 rec.log(f"{legs}/{name}", rr.LineStrips3D([strip], colors=[color], radii=[radius]), static=True)
-            else:  # thigh in the hip frame, shank in the knee frame (nested transforms)
-                g = self.geom
-                rec.log(f"{legs}/{name}", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, -g.thigh_length]]], colors=[color], radii=[radius]), static=True)
-                rec.log(f"{legs}/{name}/knee", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, -g.shank_length]]], colors=[color], radii=[radius]), static=True)
+            for side, g, _ in self.chains:  # thigh in the hip frame, shank in the knee frame (nested transforms)
+                root = f"{legs}/{side}/{name}" if side else f"{legs}/{name}"
+                rec.log(root, rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, -g.thigh_length]]], colors=[color], radii=[radius]), static=True)
+                rec.log(f"{root}/knee", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, -g.shank_length]]], colors=[color], radii=[radius]), static=True)
+        for side, g, _ in self.chains:
+            if side:
+                rec.log(f"{legs}/{side}", rr.Transform3D(translation=g.hip_origin), static=True)
         rec.log(f"{legs}/hip", rr.Points3D([[0.0, 0.0, 0.0]], radii=[0.03], colors=[(60, 60, 60)]), static=True)
 
     # -- per-tick data ---------------------------------------------------------
@@ -203,8 +201,8 @@ class TrialRecorder:
             d = b[sel]
             didx = [rr.TimeColumn("time", duration=d["t"]), rr.TimeColumn("tick", sequence=d["tick"])]
             legs = ENTITY["legs"]
-            if self.geom is not None:
-                self._send_two_link_legs(d, didx)
+            if self.chains:
+                self._send_chain_legs(d, didx)
                 return
             for name, field in (("pilot", "theta_h"), ("exo", "theta"), ("pred", "theta_hat")):
                 rec.send_columns(f"{legs}/{name}", indexes=didx, columns=rr.Transform3D.columns(quaternion=_quat_about_y(d[field])))
@@ -217,19 +215,20 @@ class TrialRecorder:
             vec = tang * (0.02 * np.nan_to_num(d["tau_h"]))[:, None]
             rec.send_columns(f"{legs}/tau_h", indexes=didx, columns=rr.Arrows3D.columns(origins=origins, vectors=vec, colors=np.tile([214, 39, 40, 255], (len(d), 1))))
 
-    def _send_two_link_legs(self, d: np.ndarray, didx: list) -> None:
-        """Hip rotation on ``/legs/<leg>``, knee offset and rotation on ``/legs/<leg>/knee`` (URDF axes)."""
-        g = self.geom
+    def _send_chain_legs(self, d: np.ndarray, didx: list) -> None:
+        """Per chain: hip rotation on ``/legs[/<side>]/<leg>``, knee offset and rotation on ``.../knee`` (URDF axes)."""
         legs = ENTITY["legs"]
         n = len(d)
-        knee_at = np.tile(np.asarray(g.knee_offset, dtype=float), (n, 1))
-        for name, field in (("pilot", "theta_h"), ("exo", "theta"), ("pred", "theta_hat")):
-            self.rec.send_columns(f"{legs}/{name}", indexes=didx, columns=rr.Transform3D.columns(quaternion=_quat_about_axis(g.hip_axis, d[f"{field}_hip"])))
-            self.rec.send_columns(
-                f"{legs}/{name}/knee",
-                indexes=didx,
-                columns=rr.Transform3D.columns(translation=knee_at, quaternion=_quat_about_axis(g.knee_axis, d[f"{field}_knee"])),
-            )
+        for side, g, (hip, knee) in self.chains:
+            knee_at = np.tile(np.asarray(g.knee_offset, dtype=float), (n, 1))
+            for name, field in (("pilot", "theta_h"), ("exo", "theta"), ("pred", "theta_hat")):
+                root = f"{legs}/{side}/{name}" if side else f"{legs}/{name}"
+                self.rec.send_columns(root, indexes=didx, columns=rr.Transform3D.columns(quaternion=_quat_about_axis(g.hip_axis, d[f"{field}_{hip}"])))
+                self.rec.send_columns(
+                    f"{root}/knee",
+                    indexes=didx,
+                    columns=rr.Transform3D.columns(translation=knee_at, quaternion=_quat_about_axis(g.knee_axis, d[f"{field}_{knee}"])),
+                )
 
     # -- events ----------------------------------------------------------------
     def log_text(self, text: str, *, t: float | None = None, level: str = "INFO", entity: str = "events") -> None:
@@ -309,84 +308,4 @@ class TrialRecorder:
         return s
 
 
-# -- reading back -----------------------------------------------------------------
-_FILE_HEADER = 12  # b"RRF2" + version (4) + options (4)
-_MSG_HEADER = struct.Struct("<QQ")  # kind, payload length
-
-
-def salvage_rrd(path: str | os.PathLike) -> tuple[Path, int]:
-    """A readable version of a possibly truncated .rrd (a console killed mid-write).
-
-    Walks the file's message frames; if the last one is incomplete, writes the
-    complete prefix to ``<stem>.salvaged.rrd`` and returns that path.
-
-    Returns:
-        (readable path, bytes cut off).
-    """
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < _FILE_HEADER or data[:4] != b"RRF2":
-        raise ValueError(f"{p} is not an .rrd file")
-    off = _FILE_HEADER
-    n = len(data)
-    while off + _MSG_HEADER.size <= n:
-        kind, length = _MSG_HEADER.unpack_from(data, off)
-        end = off + _MSG_HEADER.size + length
-        if end > n:
-            break
-        off = end
-        if kind == 0:  # end of stream (its payload is the footer; a fixed tail follows): complete
-            return p, 0
-    if off >= n:
-        return p, 0
-    out = p.with_name(p.stem + ".salvaged.rrd")
-    out.write_bytes(data[:off])
-    return out, n - off
-
-
-def read_scalars(path: str | os.PathLike, entities: Iterable[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """(tick, value) arrays per signal from an .rrd (salvaging a truncated file first).
-
-    Args:
-        entities: ``/<root>/<field>`` names, e.g. ``/angles/theta`` (see :data:`PLOTTED`),
-            or any entity holding one scalar per row.
-    """
-    import warnings
-
-    from rerun.chunk import RrdReader
-
-    readable, _ = salvage_rrd(path)
-    want = list(entities)
-    where: dict[str, tuple[str, int]] = {}
-    for e in want:
-        root, _, field = e.rstrip("/").rpartition("/")
-        names = PLOTTED.get(root.lstrip("/")) or PLOTTED_TWO_LINK.get(root.lstrip("/"))
-        where[e] = (root, names.index(field)) if names and field in names else (e, 0)
-    paths = {p for p, _ in where.values()}
-    acc: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {e: [] for e in want}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "no footer" on a file whose writer was killed
-        for ch in RrdReader(str(readable)).stream():
-            if ch.entity_path not in paths or ch.is_static:
-                continue
-            rb = ch.to_record_batch()
-            names = rb.schema.names
-            if "tick" not in names or "Scalars:scalars" not in names:
-                continue
-            ticks = np.asarray(rb.column(names.index("tick")).to_numpy(zero_copy_only=False)).astype(np.int64)
-            rows = rb.column(names.index("Scalars:scalars")).to_pylist()
-            for e, (p, k) in where.items():
-                if p != ch.entity_path:
-                    continue
-                y = np.array([r[k] if r is not None and len(r) > k else np.nan for r in rows], dtype=float)
-                acc[e].append((ticks, y))
-    out = {}
-    for e, parts in acc.items():
-        if parts:
-            t = np.concatenate([p[0] for p in parts])
-            y = np.concatenate([p[1] for p in parts])
-            o = np.argsort(t, kind="stable")
-            out[e] = (t[o], y[o])
-        else:
-            out[e] = (np.zeros(0, np.int64), np.zeros(0))
-    return out
+from .replay import read_scalars, salvage_rrd  # noqa: E402  (re-exported)

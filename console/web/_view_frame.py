@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 
+from sim.legs import LEG_NAMES, leg_spec
+
 from ._view_style import ARROW_M_PER_NM, _quat_y
 
 __all__ = ["ViewFrames"]
@@ -37,14 +39,17 @@ class ViewFrames:
         rt = self.rt
         self._show_leg(rt.active_leg)
         last = rt.history.last(1)
-        two = self.shown_leg == "two-link"
-        if len(last) and two:
+        leg = self.shown_leg
+        walking = leg != "1dof"
+        if len(last) and walking:
             r = last[0]
-            if int(r["n_joints"]) == 2:
-                self.two_legs.update(
-                    (float(r["theta_h_hip"]), float(r["theta_h_knee"])),
-                    (float(r["theta_hip"]), float(r["theta_knee"])),
-                    (float(r["theta_hat_hip"]), float(r["theta_hat_knee"])),
+            desc = leg_spec(leg)
+            if int(r["leg"]) == LEG_NAMES.index(leg):
+                js = desc.joints
+                self.walk_legs[leg].update(
+                    [float(r[f"theta_h_{j}"]) for j in js],
+                    [float(r[f"theta_{j}"]) for j in js],
+                    [float(r[f"theta_hat_{j}"]) for j in js],
                 )
                 self.frames += 1
         elif len(last):
@@ -79,12 +84,13 @@ class ViewFrames:
             return
         step = max(1, int(rt.rate / self.plot_rate))
         h = h[::step]
-        if self.shown_leg == "two-link":
-            h = h[h["n_joints"] == 2]
+        leg = self.shown_leg
+        if leg != "1dof":
+            h = h[h["leg"] == LEG_NAMES.index(leg)]
             if len(h) >= 2:
                 r = h[-1]
                 phase = float(r["gait_phase"]) if math.isfinite(float(r["gait_phase"])) else float(r["phi"])
-                self.two_gui.update(h, phi=phase, stance=bool(r["stance"] > 0.5))
+                self.walk_gui[leg].update(h, phi=phase, stance=bool(r["stance"] > 0.5))
             return
         t = h["t"]
         nan = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731

@@ -10,6 +10,7 @@ from pydantic_core import PydanticCustomError
 from backend.gains import Gains
 from backend.params import ParameterError, allowed_text, check_value, spec
 from console.live.runtime import SimKnobs
+from sim.legs import LEG_NAMES
 
 __all__ = ["model_from_params", "GainsUpdate", "SimUpdate", "TrialStart", "ControllerSet", "RecordSet", "MarkIn", "EstopIn"]
 
@@ -74,9 +75,9 @@ class TrialStart(BaseModel):
     model_config = ConfigDict(extra="forbid")
     controller: Optional[Literal["mip", "sac"]] = Field(None, description="MIP or SAC")
     plant: Optional[str] = Field(None, description="plant registry name; must be the console's plant (e.g. 'sim')")
-    pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the two-link leg")
+    pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the walking legs")
     predictor: Optional[Literal["ilc", "paper"]] = Field(None, description="interaction predictor")
-    leg: Optional[Literal["1dof", "two-link"]] = Field(None, description="which leg (default: the console's, `mipexo serve --leg`)")
+    leg: Optional[Literal[LEG_NAMES]] = Field(None, description="which leg of the registry: " + ", ".join(LEG_NAMES) + " (default: the console's, `mipexo serve --leg`)")  # type: ignore[valid-type]
     speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))
 
     @field_validator("speed", mode="before")

@@ -13,24 +13,38 @@ from fastapi import (
     WebSocketDisconnect,
 )
 
-from backend.telemetry import GAIT_COLUMNS, JOINT_COLUMNS
+from backend.telemetry import GAIT_COLUMNS, joint_columns
 from console.live.runtime import Event, Runtime
 from console.web.routers import _clean, get_runtime
+from sim.legs import LEG_NAMES, LEGS
 
-__all__ = ["telemetry_router", "sample_json", "SAMPLE_KEYS", "JOINT_KEYS"]
+__all__ = ["telemetry_router", "sample_json", "SAMPLE_KEYS", "JOINT_KEYS", "LEG_KEYS", "joint_keys"]
 
 telemetry_router = APIRouter(tags=["telemetry"])
 
 
 SAMPLE_KEYS = ("tick", "mono", "t", "theta_h", "theta", "theta_hat", "tau_h", "tau_hat_h", "tau_c", "tau_cmd", "phi", "authority", "fault", "mode", "trial", "gain_seq")
-JOINT_KEYS = ("n_joints", *JOINT_COLUMNS, *GAIT_COLUMNS)
+
+
+def joint_keys(joints: tuple[str, ...]) -> tuple[str, ...]:
+    """Extra keys of a sample of a leg with these joints: ``n_joints``, ``leg``, ``<field>_<joint>`` ..., the gait columns."""
+    return ("n_joints", "leg", *joint_columns(joints), *GAIT_COLUMNS)
+
+
+JOINT_KEYS = ("n_joints", *joint_columns(("hip", "knee")), *GAIT_COLUMNS)
 """Extra keys of a two-link sample (``n_joints`` = 2): ``theta_h_hip`` ... ``authority_knee``, ``gait_phase``, ``stance``, ``speed``.
-In a two-link sample the 1-DOF keys carry the hip."""
+In a multi-joint sample the 1-DOF keys carry the first joint."""
+
+LEG_KEYS: dict[str, tuple[str, ...]] = {spec.name: SAMPLE_KEYS + (joint_keys(spec.joints) if spec.n_joints > 1 else ()) for spec in LEGS.values()}
+"""Every key of a sample, per leg: the message schema, generated from the joint names of the leg registry."""
+
+_BY_CODE = [LEG_KEYS[name] for name in LEG_NAMES]
 
 
 def sample_json(rec) -> dict:
+    """One ring record as the WebSocket's ``sample`` message (the keys of its leg, :data:`LEG_KEYS`; NaN -> null)."""
     out = {}
-    keys = SAMPLE_KEYS + JOINT_KEYS if int(rec["n_joints"]) == 2 else SAMPLE_KEYS
+    keys = _BY_CODE[int(rec["leg"])] if int(rec["n_joints"]) > 1 else SAMPLE_KEYS
     for k in keys:
         v = rec[k].item()
         if isinstance(v, float) and not math.isfinite(v):
@@ -64,7 +78,7 @@ async def telemetry(ws: WebSocket, rate: float = 50.0):
     rt.subscribe(on_event)
     last_n = 0
     try:
-        await ws.send_text(json.dumps({"type": "hello", "rate": rate, "fields": list(SAMPLE_KEYS), "joint_fields": list(JOINT_KEYS)}))
+        await ws.send_text(json.dumps({"type": "hello", "rate": rate, "fields": list(SAMPLE_KEYS), "joint_fields": list(JOINT_KEYS), "legs": {k: list(v) for k, v in LEG_KEYS.items()}}))
         next_t = loop.time()
         while True:
             while not queue.empty():

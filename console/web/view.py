@@ -29,8 +29,13 @@ import viser.uplot as uplot
 from backend.gains import Gains
 from backend.params import ParameterError, spec
 from console.live.runtime import CONTROLLERS, LEGS, PILOTS, Conflict, Event, Runtime
+from sim.legs import LEGS as _REGISTRY
+from sim.legs import leg_spec
 
 __all__ = ["ConsoleView"]
+
+WALKING_LEGS = tuple(spec for spec in _REGISTRY.values() if spec.n_joints > 1)
+"""The legs drawn from their URDF chains (every multi-joint leg of the registry)."""
 
 from ._view_frame import ViewFrames
 from ._view_style import (
@@ -69,12 +74,22 @@ class ConsoleView(ViewFrames):
         self._status_every = max(1, round(fps / 4.0))
         self.plot_rate = 25.0
         """Points per second in the plots."""
-        self.two_legs = None
-        """The two-link legs (:class:`console.web.two_link_view.TwoLinkLegsHandle`; simulated plant only)."""
-        self.two_gui = None
-        """The two-link folder and plots (:class:`console.web.two_link_view.TwoLinkGuiHandle`)."""
+        self.walk_legs: dict = {}
+        """Drawn walking legs by leg name (:class:`console.web.legs_view.LegsHandle`; simulated plant only)."""
+        self.walk_gui: dict = {}
+        """Per-joint plots (and the shared walking folder) by leg name (:class:`console.web.legs_view.JointGuiHandle`)."""
         self.shown_leg: str | None = None
-        """The leg the view shows now ("1dof" or "two-link")."""
+        """The leg the view shows now (a leg of the registry, sim.legs)."""
+
+    @property
+    def two_legs(self):
+        """The two-link leg's drawn legs."""
+        return self.walk_legs.get("two-link")
+
+    @property
+    def two_gui(self):
+        """The two-link leg's plots and the walking folder."""
+        return self.walk_gui.get("two-link")
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> "ConsoleView":
@@ -131,9 +146,12 @@ class ConsoleView(ViewFrames):
             )
             self.legs[name] = frame
         if self.rt.plant == "sim":
-            from .two_link_view import add_two_link_legs
+            from backend.assets import asset_path
 
-            self.two_legs = add_two_link_legs(self.server, prefix="/two_link")
+            from .legs_view import add_legs
+
+            for leg in WALKING_LEGS:
+                self.walk_legs[leg.name] = add_legs(self.server, asset_path("urdf", leg.urdf), prefix="/" + leg.name.replace("-", "_"))
         cam = self.server.initial_camera
         cam.position, cam.look_at = CAMERAS[self.rt.active_leg]
         cam.up = (0.0, 0.0, 1.0)
@@ -186,8 +204,8 @@ class ConsoleView(ViewFrames):
 
         with gui.add_folder("Trial"):
             self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
-            self.leg = gui.add_dropdown("Leg", LEGS if rt.plant == "sim" else ("1dof",), initial_value=rt.leg, hint="leg of the next trial: 1dof (knee) or two-link (hip + knee, walking)")
-            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next 1-DOF trial (the two-link leg walks)")
+            self.leg = gui.add_dropdown("Leg", LEGS if rt.plant == "sim" else ("1dof",), initial_value=rt.leg, hint="leg of the next trial: 1dof (knee), two-link (hip + knee, walking), bilateral (both legs)")
+            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next 1-DOF trial (the walking legs walk)")
             self.start_btn = gui.add_button("Start trial", color="green")
             self.stop_btn = gui.add_button("Stop trial")
             self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
@@ -204,7 +222,7 @@ class ConsoleView(ViewFrames):
                 for name, md in spec(type(rt.sim.current)):
                     if md.get("live") and name not in TWO_LINK_ONLY:
                         self._add_slider(name, md, rt.sim)
-            self._build_two_link_gui()
+            self._build_walking_gui()
         self.message = gui.add_markdown("")
         with gui.add_folder("Events", expand_by_default=False):
             self.events_md = gui.add_markdown("")
@@ -218,13 +236,16 @@ class ConsoleView(ViewFrames):
         self.record.on_update(self._on_record)
         self.mark_btn.on_click(lambda e: self._guard(lambda: rt.mark(self.note.value, source=self._who(e))))
 
-    def _build_two_link_gui(self) -> None:
-        """The two-link folder (walking-speed slider, gait readout) and per-joint plots, from console.web.two_link_view."""
-        from .two_link_view import add_two_link_gui
+    def _build_walking_gui(self) -> None:
+        """The walking folder (walking-speed slider, gait readout) and every walking leg's per-joint plots (console.web.legs_view)."""
+        from .legs_view import add_joint_gui
 
         rt = self.rt
-        self.two_gui = add_two_link_gui(self.server, speed=float(rt.sim.current.speed), window=self.window)
-        sl = self.two_gui.speed
+        shared = None
+        for leg in WALKING_LEGS:
+            self.walk_gui[leg.name] = shared_or = add_joint_gui(self.server, joints=leg.joints, speed=float(rt.sim.current.speed), window=self.window, shared=shared)
+            shared = shared or shared_or
+        sl = shared.speed
         self.sliders["speed"] = sl
 
         @sl.on_update
@@ -242,32 +263,37 @@ class ConsoleView(ViewFrames):
 
     def _trial_choice(self) -> dict:
         leg = self.leg.value
-        if leg == "two-link":
+        if leg_spec(leg).n_joints > 1:
             return {"controller": self.controller.value, "leg": leg}
         return {"controller": self.controller.value, "pilot": self.pilot.value, "leg": leg}
 
     def _show_leg(self, leg: str) -> None:
-        """Show the 1-DOF or the two-link leg with its plots; hide the other."""
+        """Show one leg with its plots; hide the others."""
+        if leg not in self.walk_legs:
+            leg = "1dof"
         if leg == self.shown_leg:
             return
-        two = leg == "two-link" and self.two_legs is not None
+        walking = leg != "1dof"
         with self.server.atomic():
             for frame in self.legs.values():
-                frame.visible = not two
-            self.angle_plot.visible = not two
-            self.torque_plot.visible = not two
-            if self.two_legs is not None:
-                self.two_legs.set_visible(two)
-            if self.two_gui is not None:
-                self.two_gui.set_visible(two)
+                frame.visible = not walking
+            self.angle_plot.visible = not walking
+            self.torque_plot.visible = not walking
+            for name, handle in self.walk_legs.items():
+                handle.set_visible(name == leg)
+            for name, handle in self.walk_gui.items():
+                handle.set_visible(name == leg)
+            shared = next(iter(self.walk_gui.values()), None)
+            if shared is not None and shared.folder is not None:
+                shared.folder.visible = walking
         if self.shown_leg is not None:  # a leg switch: point every client's camera at it
-            pos, look = CAMERAS["two-link" if two else "1dof"]
+            pos, look = CAMERAS.get(leg, CAMERAS["1dof"])
             for client in self.server.get_clients().values():
                 try:
                     client.camera.position, client.camera.look_at = pos, look
                 except Exception:
                     pass
-        self.shown_leg = "two-link" if two else "1dof"
+        self.shown_leg = leg
 
     def _add_slider(self, name: str, md: dict, store) -> None:
         lo, hi, step = _slider_range(md)
