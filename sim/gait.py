@@ -260,6 +260,7 @@ class GaitPilot:
         w = TWO_PI / stride_period(p.speed, p.leg_length, p.g, self.data)
         self._segs: list[_Segment] = [_Segment(0.0, 0.0, 0.0, w, w, tab, tab, p.speed)]
         self._starts = [0.0]
+        self._memo: dict[float, tuple[float, tuple]] = {}
 
     # -- construction ------------------------------------------------------------
     def _table(self, v: float) -> _Table:
@@ -303,6 +304,7 @@ class GaitPilot:
         seg = _Segment(t, p.speed_ramp, phi0, last.w1, w1, last.tab1, self._table(v), v)
         self._segs.append(seg)
         self._starts.append(t)
+        self._memo.clear()
 
     def _seg(self, t: float) -> _Segment:
         return self._segs[bisect.bisect_right(self._starts, t) - 1] if t >= 0.0 else self._segs[0]
@@ -317,7 +319,19 @@ class GaitPilot:
 
     # -- trajectory ------------------------------------------------------------------
     def sample(self, t: float, shift: float = 0.0) -> tuple[float, float, float, float]:
-        """(hip, knee, d hip/dt, d knee/dt) at time t (rad, rad/s); ``shift``: a phase offset (rad, the other leg's pi)."""
+        """(hip, knee, d hip/dt, d knee/dt) at time t (rad, rad/s); ``shift``: a phase offset (rad, the other leg's pi).
+
+        The newest answer per ``shift`` is kept: the plant asks for the same time
+        up to three times a tick (an RK4 stage, the sensors, the foot contact).
+        """
+        hit = self._memo.get(shift)
+        if hit is not None and hit[0] == t:
+            return hit[1]
+        out = self._sample(t, shift)
+        self._memo[shift] = (t, out)
+        return out
+
+    def _sample(self, t: float, shift: float) -> tuple[float, float, float, float]:
         s = self._seg(t)
         dt = t - s.t0
         phi = self._phase_in(s, t) + shift

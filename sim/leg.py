@@ -4,7 +4,7 @@
     tau_h = k_c (th_h - th) + k_b (th_h' - th')                            (eq. 13)
 
 theta = 0 hangs straight down.  The default link is the paper's
-0.3 x 0.03 x 0.03 m aluminium bar rotating about one end (NOTES.md).
+0.3 x 0.03 x 0.03 m aluminium bar rotating about one end (docs/PAPER.md).
 """
 
 from __future__ import annotations

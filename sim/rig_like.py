@@ -1,7 +1,7 @@
 """The "rig-like" simulated plant of the live console, and the live simulation knobs.
 
 With the paper's light aluminium bar and ideal sensors SAC already tracks the
-pilot to ~3e-5 rad (NOTES.md), so on screen MIP and SAC look the same.  A lab
+pilot to ~3e-5 rad (docs/PAPER.md), so on screen MIP and SAC look the same.  A lab
 rig differs in five ways, each modelled here with a stated value and source:
 
 ==================  ==========================  ==============================================

@@ -81,7 +81,7 @@ def test_default_dmp_reproduces_a_pretrained_sine():
 
 
 def test_paper_features_cannot_represent_a_sine_exactly():
-    """NOTES.md: [z, sqrt(E0)] reproduce a sine only to ~1e-3 rad."""
+    """docs/PAPER.md: [z, sqrt(E0)] reproduce a sine only to ~1e-3 rad."""
     p = DmpParams(features="paper")
     dmp = RhythmicDmp(p)
     grid = np.arange(256) * 2 * math.pi / 256
@@ -129,7 +129,7 @@ def test_incremental_lwr_locks_onto_a_new_amplitude_and_frequency_within_3_cycle
 
 @pytest.mark.parametrize("alpha,model_error", [(5.0, 0.0), (10.0, 0.2), (100.0, 0.2)])
 def test_sac_implicit_matches_closed_form_steady_state_error(alpha, model_error):
-    """Linear loop (no gravity): e = Z th_h / (Z + K), Z = J_e s^2 + B_e s, K = k_b s + k_c (NOTES.md)."""
+    """Linear loop (no gravity): e = Z th_h / (Z + K), Z = J_e s^2 + B_e s, K = k_b s + k_c (docs/PAPER.md)."""
     from backend.gains import Gains
 
     leg = LegParams(g=0.0)

@@ -107,7 +107,7 @@ def test_passive_frictionless_swing_conserves_energy(p):
 
 
 def test_printed_m22_breaks_energy_conservation():
-    """Eq. 10 as printed (M22 = 2/3 m2 l2^2) does not conserve energy; the corrected one does (NOTES.md)."""
+    """Eq. 10 as printed (M22 = 2/3 m2 l2^2) does not conserve energy; the corrected one does (docs/PAPER.md)."""
     p = ROD.replace(B1=0.0, B2=0.0)
 
     def f(y, printed):

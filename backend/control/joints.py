@@ -31,7 +31,7 @@ from .dmp import DmpParams
 from .mip import BlendedController, ModeBlend
 from .predictor import DmpPredictor, PredictorParams
 from .sac import AccelEstimator, AccelParams
-from .two_link_model import TwoLinkParams, joint_terms
+from .two_link_model import HIP_OFFSET, TwoLinkParams, _terms, joint_terms
 
 __all__ = ["JointController", "JointPredictor", "SharedPhase", "ChainModel", "sac_torque", "terms"]
 
@@ -68,6 +68,18 @@ class ChainModel:
 
 def _n_joints(model) -> int:
     return model.n if isinstance(model, ChainModel) else 2
+
+
+def _links(model) -> tuple:
+    """Each chain's parameters, in joint order."""
+    return (model.link,) * model.count if isinstance(model, ChainModel) else (model,)
+
+
+def _floats(v, n: int) -> list:
+    """Per-joint Python floats of a joint quantity (an array, a sequence, or one value for every joint)."""
+    if isinstance(v, (int, float)):
+        return [float(v)] * n
+    return v.tolist() if isinstance(v, np.ndarray) else [float(a) for a in v]
 
 
 def _friction(model) -> np.ndarray:
@@ -132,8 +144,52 @@ class JointController(BlendedController):
         self._B_hat = _friction(model)
         self._B = None if plant is None else _friction(plant)
         self.blend = ModeBlend(mode, self.dt, self.switch_time)
+        self._links = tuple(zip(_links(model), _links(self.gravity_model)))
+        self._v_prev = None
+        self._acc = [0.0] * self.n
 
     def step(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
+        if self.accel_params.source == "implicit":
+            return self._step_implicit(state, pred, gains)
+        # scalar math, chain by chain: numpy on 2-vectors costs ~1 us a call (docs/ARCHITECTURE.md)
+        n = self.n
+        xs = _floats(state.theta, n)
+        dxs = _floats(state.dtheta, n)
+        w = self.blend.advance()
+        if w == 0.0:
+            th = [0.0] * n
+        else:
+            auth = _floats(pred.authority, n)
+            hat, dhat = _floats(pred.theta_hat, n), _floats(pred.dtheta_hat, n)
+            ks, kd = gains.k_s, gains.k_d
+            th = [(w * a) * (ks * (h - x) + kd * (dh - dx)) for a, h, x, dh, dx in zip(auth, hat, xs, dhat, dxs)]
+        # eq. 7's one-step-old finite difference (AccelEstimator's arithmetic), joint by joint
+        v_prev, acc, alpha, dt = self._v_prev, self._acc, self.accel._alpha, self.dt
+        if v_prev is not None:
+            acc = [a + alpha * ((v - p) / dt - a) for a, v, p in zip(acc, dxs, v_prev)]
+            self._acc = acc
+        self._v_prev = dxs
+        c = 1.0 - 1.0 / gains.alpha
+        tc = [0.0] * n
+        for k, (link, grav) in enumerate(self._links):
+            i = 2 * k
+            x0, x1, d0, d1 = xs[i], xs[i + 1], dxs[i], dxs[i + 1]
+            M11, M12, M22, C1, C2, _, _ = _terms(link, x0 - HIP_OFFSET, -x1, d0, -d1)
+            G1, G2 = _terms(grav, x0 - HIP_OFFSET, -x1, d0, -d1)[5:]
+            a0, a1 = acc[i], acc[i + 1]
+            tc[i] = G1 + c * ((M11 * a0 + (-M12) * a1) + C1 + link.B1 * d0)
+            tc[i + 1] = -G2 + c * (((-M12) * a0 + M22 * a1) + (-C2) + link.B2 * d1)
+        tau_hat = np.array(th)
+        tau_c = np.array(tc)
+        return Command(tau=np.array([a + b for a, b in zip(th, tc)]), tau_hat_h=tau_hat, tau_c=tau_c, enable=True)
+
+    def reset(self) -> None:
+        super().reset()
+        self._v_prev = None
+        self._acc = [0.0] * self.n
+
+    def _step_implicit(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
+        """Eq. 9 at this instant with eq. 11 substituted, solved for x'' (simulation only; numpy)."""
         x = np.asarray(state.theta, dtype=float)
         dx = np.asarray(state.dtheta, dtype=float)
         w = self.blend.advance()
@@ -146,18 +202,14 @@ class JointController(BlendedController):
         G_d = terms(x, dx, self.gravity_model)[2]
         c = 1.0 - 1.0 / gains.alpha
         fr_hat = self._B_hat * dx
-        if self.accel_params.source == "implicit":
-            # eq. 9 at this instant with eq. 11 substituted, solved for x'':
-            # (M - c M_hat) x'' = T_h^ + T_h + G_d - G - C + c C_hat - B x' + c B_hat x'
-            M, C, G = terms(x, dx, self.plant)
-            tau_h = np.asarray(state.tau_h, dtype=float)
-            if not np.all(np.isfinite(tau_h)):
-                tau_h = np.zeros(self.n)
-            rhs = tau_hat + tau_h + G_d - G - C + c * C_hat - self._B * dx + c * fr_hat
-            ddx = np.linalg.solve(M - c * M_hat, rhs)
-            self.accel.update(dx)
-        else:
-            ddx = np.array(self.accel.update(dx), dtype=float, copy=True) * np.ones(self.n)
+        # (M - c M_hat) x'' = T_h^ + T_h + G_d - G - C + c C_hat - B x' + c B_hat x'
+        M, C, G = terms(x, dx, self.plant)
+        tau_h = np.asarray(state.tau_h, dtype=float)
+        if not np.all(np.isfinite(tau_h)):
+            tau_h = np.zeros(self.n)
+        rhs = tau_hat + tau_h + G_d - G - C + c * C_hat - self._B * dx + c * fr_hat
+        ddx = np.linalg.solve(M - c * M_hat, rhs)
+        self.accel.update(dx)
         tau_c = G_d + c * (M_hat @ ddx + C_hat + fr_hat)
         return Command(tau=tau_hat + tau_c, tau_hat_h=tau_hat, tau_c=tau_c, enable=True)
 
@@ -165,13 +217,24 @@ class JointController(BlendedController):
 class SharedPhase:
     """A read-only view of the leader's phase object (its oscillator): same phase, never advanced twice.
 
-    Every attribute reads through to the leader's ``osc`` *now*, so the leader
-    may swap its phase object (another phase estimator) at any time and every
-    follower follows.  Advancing, re-timing and resetting are the leader's.
+    Every read goes to the leader's ``osc`` *now*, so the leader may swap its
+    phase object (another phase estimator) at any time and every follower
+    follows.  Advancing, re-timing and resetting are the leader's.  The fields a
+    predictor reads every tick are properties (a ``__getattr__`` fallback for the
+    rest): one attribute hop each, ~0.1 us.
     """
+
+    __slots__ = ("_leader",)
 
     def __init__(self, leader: DmpPredictor) -> None:
         self._leader = leader
+
+    z = property(lambda self: self._leader.osc.z)
+    ku = property(lambda self: self._leader.osc.ku)
+    tau = property(lambda self: self._leader.osc.tau)
+    omega = property(lambda self: self._leader.osc.omega)
+    period = property(lambda self: self._leader.osc.period)
+    phi = property(lambda self: self._leader.osc.phi)
 
     def __getattr__(self, name: str):
         return getattr(self._leader.osc, name)

@@ -14,7 +14,7 @@ at c_i from its proximal joint and inertia I_i about its centre of mass:
     G   = [(m1 c1 + m2 l1) g cos theta1 + m2 g c2 cos(theta1 + theta2),  m2 g c2 cos(theta1 + theta2)]
 
 For uniform rods (c = l/2, I = m l^2/12) this is eq. 10 with the slips of the
-print corrected (../shared/paper/NOTES.md): M22 = m2 l2^2 / 3, not 2/3.
+print corrected (docs/PAPER.md): M22 = m2 l2^2 / 3, not 2/3.
 
 Joint coordinates ``x = (hip, knee)`` are what the engine, the pilot data and
 the console use: hip flexion x1 = theta1 + pi/2 (0 = thigh vertical, positive
@@ -110,18 +110,43 @@ class TwoLinkParams(Validated):
 # --- the terms, on scalars (the simulator's inner loop) ------------------------------
 
 
-def _terms(p: TwoLinkParams, t1: float, t2: float, d1: float, d2: float):
-    """(M11, M12, M22, C1, C2, G1, G2) in paper coordinates, scalar math only."""
+_CONSTS: dict[int, tuple] = {}
+"""Configuration-independent products per parameter set (by identity; the simulator and the
+controller call :func:`_terms` several times a tick with the plant's, the identified and the design parameters)."""
+
+
+def _consts(p: TwoLinkParams) -> tuple:
+    hit = _CONSTS.get(id(p))
+    if hit is not None and hit[0] is p:
+        return hit[1]
     m2l1c2 = p.m2 * p.l1 * p.c2
-    c, s = math.cos(t2), math.sin(t2)
     a22 = p.I2 + p.m2 * p.c2 * p.c2
-    M11 = p.I1 + p.m1 * p.c1 * p.c1 + a22 + p.m2 * p.l1 * p.l1 + 2.0 * m2l1c2 * c
+    k11 = p.I1 + p.m1 * p.c1 * p.c1 + a22 + p.m2 * p.l1 * p.l1
+    g1 = (p.m1 * p.c1 + p.m2 * p.l1) * p.g
+    g2 = p.m2 * p.g * p.c2
+    out = (m2l1c2, a22, k11, g1, g2)
+    if len(_CONSTS) > 64:
+        _CONSTS.clear()
+    _CONSTS[id(p)] = (p, out)
+    return out
+
+
+def _terms(p: TwoLinkParams, t1: float, t2: float, d1: float, d2: float):
+    """(M11, M12, M22, C1, C2, G1, G2) in paper coordinates, scalar math only.
+
+    The products that do not depend on the configuration are computed once per
+    parameter set, in the same order as the full expressions (the results are
+    the same to the last bit).
+    """
+    m2l1c2, a22, k11, g1, g2 = _consts(p)
+    c, s = math.cos(t2), math.sin(t2)
+    M11 = k11 + 2.0 * m2l1c2 * c
     M12 = a22 + m2l1c2 * c
     h = m2l1c2 * s
     C1 = -h * (2.0 * d1 * d2 + d2 * d2)
     C2 = h * d1 * d1
-    g12 = p.m2 * p.g * p.c2 * math.cos(t1 + t2)
-    G1 = (p.m1 * p.c1 + p.m2 * p.l1) * p.g * math.cos(t1) + g12
+    g12 = g2 * math.cos(t1 + t2)
+    G1 = g1 * math.cos(t1) + g12
     return M11, M12, a22, C1, C2, G1, g12
 
 

@@ -83,7 +83,10 @@ def offline(repeat: int = 5) -> dict:
     t0 = time.perf_counter()
     reproduce()
     res["reproduce_seconds"] = time.perf_counter() - t0
-    res["goals"] = {"mip_tick_median_us": 15.0, "offline_realtime_factor": 50.0, "reproduce_seconds": 10.0}
+    from console.bench.legs import LEG_TICK_GOALS_US, leg_ticks
+
+    res["leg_tick_us"] = leg_ticks(repeat=max(1, min(3, repeat)))
+    res["goals"] = {"mip_tick_median_us": 15.0, "offline_realtime_factor": 50.0, "reproduce_seconds": 10.0, "leg_tick_median_us": LEG_TICK_GOALS_US}
     return res
 
 
@@ -107,6 +110,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"offline run (MIP, sine, 10 s): {f['median']:.1f} x real time (min {f['min']:.1f})  [goal >= 50]")
         print(f"mipexo reproduce: {r['reproduce_seconds']:.2f} s  [goal < 10]")
         print(f"MIP tick median: {r['tick_us']['mip_no_learning']['median']:.2f} us  [goal <= 15]")
+        print("whole tick per leg (plant + predictor + SAC/MIP + safety, Engine.tick offline), us:")
+        for k, v in r["leg_tick_us"].items():
+            goal = f"  [goal <= {v['goal_median']:g}]" if v["goal_median"] else ""
+            print(f"  {k:20s} median {v['median']:6.1f}  p99 {v['p99']:7.1f}{goal}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(doc, indent=2))

@@ -121,7 +121,7 @@ def report(doc: dict) -> str:
     )
     lines.append(
         "MIP-paper (features [z, sqrt(E0)], learning the exoskeleton's own angle, as printed) replays the lagging exoskeleton and "
-        "cannot represent a sine exactly (~1e-3 rad), so it does worse than SAC here (NOTES.md)."
+        "cannot represent a sine exactly (~1e-3 rad), so it does worse than SAC here (docs/PAPER.md)."
     )
     return "\n".join(lines)
 

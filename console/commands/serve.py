@@ -6,10 +6,9 @@ import argparse
 import json
 import sys
 
+from sim.legs import LEG_NAMES
+
 __all__ = ["add_arguments", "run", "parse_plant_args"]
-
-
-from sim.legs import LEG_NAMES  # noqa: E402  (the leg registry names the choices)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

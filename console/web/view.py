@@ -12,7 +12,7 @@ is an event, and the view sets every slider to the store's value, so all
 browser clients and the API agree.
 
 Two legs: with the simulated plant the view also builds the two-link HUALEX
-leg (:mod:`console.web.two_link_view`: pilot, exoskeleton and predicted legs from
+leg (:mod:`console.web.legs_view`: pilot, exoskeleton and predicted legs from
 the URDF, per-joint plots, gait phase / stance readout, walking-speed slider)
 and shows whichever leg the running (or last) trial drives
 (:attr:`Runtime.active_leg`), hiding the other one.
