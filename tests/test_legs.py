@@ -97,8 +97,8 @@ def test_mip_beats_sac_on_every_joint_of_both_legs(runs):
 def test_simulate_bilateral_writes_per_joint_csv(tmp_path):
     from console.cli import main
 
-    csv = tmp_path / "b.csv"
-    assert main(["simulate", "--leg", "bilateral", "--pilot", "gait", "--cycles", "2", "--csv", str(csv)]) == 0
+    csv, rrd = tmp_path / "b.csv", tmp_path / "b.rrd"
+    assert main(["simulate", "--leg", "bilateral", "--pilot", "gait", "--cycles", "2", "--csv", str(csv), "--rrd", str(rrd)]) == 0
     head = csv.read_text().splitlines()[0].split(",")
     for j in leg_spec("bilateral").joints:
         assert f"theta_h_{j}" in head and f"tau_h_{j}" in head
@@ -106,3 +106,14 @@ def test_simulate_bilateral_writes_per_joint_csv(tmp_path):
     assert side["leg"] == "bilateral" and side["joints"] == list(leg_spec("bilateral").joints)
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert data.shape[1] == len(head) and math.isclose(data[-1, 0], side["duration"], abs_tol=2e-3)
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for ch in RrdReader(str(rrd)).stream():
+            rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.num_rows
+    for j in leg_spec("bilateral").joints:  # every tick of every joint in the offline recording
+        assert rows[f"/{j}/angles/theta_{j}"] == len(data), j

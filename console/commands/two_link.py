@@ -70,7 +70,7 @@ def simulate_walking(args: argparse.Namespace) -> int:
     model_error = float(getattr(args, "model_error", DEFAULT_MODEL_ERROR))
     accel = getattr(args, "accel", "measured")
     mode = getattr(args, "predictor", "ilc") or "ilc"
-    for opt in ("rrd", "set"):
+    for opt in ("set",):
         if getattr(args, opt, None):
             print(f"warning: --{opt} is not supported with --leg {leg_name} yet; ignored", file=sys.stderr)
     try:
@@ -119,6 +119,11 @@ def simulate_walking(args: argparse.Namespace) -> int:
         "wall_seconds": wall,
     }
     Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2, default=float))
+    rrd = getattr(args, "rrd", None)
+    if rrd:
+        from console.recording.offline_rrd import write_rrd
+
+        write_rrd(rrd, cols, json.loads(json.dumps(sidecar, default=float)), joints)
     print(
         f"{controller} at {speed:g} m/s, {duration:.2f} s, {m['cycles']} gait cycles: "
         + ", ".join(f"{j} RMSE {m[j]['rmse']:.3g} rad, RMS tau_h {m[j]['tau_h_rms']:.3g} N·m" for j in joints)
