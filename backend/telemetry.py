@@ -174,7 +174,10 @@ class SampleRing:
             self.hdr[1] = cap
             self.hdr[3] = dtype.itemsize
         elif self.hdr[0] != _MAGIC or self.hdr[3] != dtype.itemsize:
-            raise ValueError(f"shared memory {name!r} is not a mipexo sample ring of this version")
+            raise ValueError(
+                f"shared memory {name!r} is not a mipexo sample ring of this version and layout "
+                f"(record size {int(self.hdr[3])} bytes, this dtype {dtype.itemsize}: attach with the writer's sample_dtype(joints))"
+            )
         self.capacity = int(self.hdr[1])
         self.mask = self.capacity - 1
         self.records = np.ndarray((self.capacity,), dtype=dtype, buffer=buf, offset=_HDR * 8)

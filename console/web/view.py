@@ -58,8 +58,11 @@ class ConsoleView(ViewFrames):
         window: seconds shown in the plots.
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, catalog=None) -> None:
         self.rt = runtime
+        self.catalog = catalog
+        """The console's :class:`console.catalog.CatalogLink` (presets, warm/cold predictor), or None."""
+        self.catalog_gui = None
         self.host, self.port = host, port
         self.fps = fps
         self.window = window
@@ -223,6 +226,10 @@ class ConsoleView(ViewFrames):
                     if md.get("live") and name not in TWO_LINK_ONLY:
                         self._add_slider(name, md, rt.sim)
             self._build_walking_gui()
+        if self.catalog is not None:
+            from ..catalog._view import add_catalog_gui
+
+            self.catalog_gui = add_catalog_gui(self.server, rt, self.catalog, say=self._say)
         self.message = gui.add_markdown("")
         with gui.add_folder("Events", expand_by_default=False):
             self.events_md = gui.add_markdown("")
