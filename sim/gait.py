@@ -4,7 +4,7 @@ Data: Schwartz, Rozumalski & Trost (2008), "The effect of walking speed on the
 gait of typically developing children", J. Biomech. 41(8):1639-1650: mean and
 SD of sagittal hip and knee angles every 2 % of the gait cycle for five speed
 groups, with each group's dimensionless speed, cadence and step length
-(``assets/gait/``, provenance in ``assets/gait/README.md``).
+(``backend/assets/gait/``, provenance in ``backend/assets/gait/README.md``).
 
 Dimensionless quantities (Hof 1996, as used by Schwartz et al.):
     speed_hat = v / sqrt(g L),   cadence_hat = f_step / sqrt(g / L),
@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from backend.assets import asset_path
 from backend.params import ParameterError, Validated, param
 
 __all__ = [
@@ -49,7 +50,7 @@ __all__ = [
     "SPEED_RANGE",
 ]
 
-GAIT_DIR = Path(__file__).resolve().parent.parent / "assets" / "gait"
+GAIT_DIR = asset_path("gait")
 GROUPS = ("very_slow", "slow", "free", "fast", "very_fast")
 SPEED_RANGE = (0.2, 2.0)
 """Walking speeds (m/s) a GaitPilot accepts."""
@@ -259,6 +260,7 @@ class GaitPilot:
         w = TWO_PI / stride_period(p.speed, p.leg_length, p.g, self.data)
         self._segs: list[_Segment] = [_Segment(0.0, 0.0, 0.0, w, w, tab, tab, p.speed)]
         self._starts = [0.0]
+        self._memo: dict[float, tuple[float, tuple]] = {}
 
     # -- construction ------------------------------------------------------------
     def _table(self, v: float) -> _Table:
@@ -302,6 +304,7 @@ class GaitPilot:
         seg = _Segment(t, p.speed_ramp, phi0, last.w1, w1, last.tab1, self._table(v), v)
         self._segs.append(seg)
         self._starts.append(t)
+        self._memo.clear()
 
     def _seg(self, t: float) -> _Segment:
         return self._segs[bisect.bisect_right(self._starts, t) - 1] if t >= 0.0 else self._segs[0]
@@ -316,7 +319,19 @@ class GaitPilot:
 
     # -- trajectory ------------------------------------------------------------------
     def sample(self, t: float, shift: float = 0.0) -> tuple[float, float, float, float]:
-        """(hip, knee, d hip/dt, d knee/dt) at time t (rad, rad/s); ``shift``: a phase offset (rad, the other leg's pi)."""
+        """(hip, knee, d hip/dt, d knee/dt) at time t (rad, rad/s); ``shift``: a phase offset (rad, the other leg's pi).
+
+        The newest answer per ``shift`` is kept: the plant asks for the same time
+        up to three times a tick (an RK4 stage, the sensors, the foot contact).
+        """
+        hit = self._memo.get(shift)
+        if hit is not None and hit[0] == t:
+            return hit[1]
+        out = self._sample(t, shift)
+        self._memo[shift] = (t, out)
+        return out
+
+    def _sample(self, t: float, shift: float) -> tuple[float, float, float, float]:
         s = self._seg(t)
         dt = t - s.t0
         phi = self._phase_in(s, t) + shift
@@ -375,7 +390,7 @@ class GaitPilot:
         return {
             "kind": self.name,
             **p.to_dict(),
-            "data": "Schwartz, Rozumalski & Trost 2008, J. Biomech. 41(8):1639-1650 (assets/gait)",
+            "data": "Schwartz, Rozumalski & Trost 2008, J. Biomech. 41(8):1639-1650 (backend/assets/gait)",
             "cadence_law": {"a": a, "b": b, "form": "cadence_hat = a * speed_hat**b"},
             "cadence_steps_per_min": cadence_for_speed(p.speed, p.leg_length, p.g, self.data),
             "stride_period_s": stride_period(p.speed, p.leg_length, p.g, self.data),

@@ -1,6 +1,6 @@
 """The rig emulator: a SimPlant behind the mipexo CAN protocol, with fault injection.
 
-It plays the ``RIG`` node of ``assets/can/mipexo.dbc``: it takes
+It plays the ``RIG`` node of ``backend/assets/can/mipexo.dbc``: it takes
 TorqueCommand frames (checked with the same codec as the host: CRC, length,
 range, alive counter) and answers with PilotState, GaitEvent (on change and
 every ``gait_every`` steps), RigHeartbeat and JointState, in that order, so
@@ -114,7 +114,7 @@ class RigEmulator(RigFrames, RigSession):
         bus: an open bus to use (not shut down by :meth:`stop`); otherwise
             one is opened from ``interface``/``channel``.
         config: behaviour (clock, rates, watchdog); ``**options`` override fields.
-        dbc_path: the DBC (default ``assets/can/mipexo.dbc``).
+        dbc_path: the DBC (default ``backend/assets/can/mipexo.dbc``).
         pairing_key: the pre-shared pairing key (bytes) or its key file (None:
             the default key file, as :class:`~backend.can_rig.CanPlant`).
         rig_id: the rig's name in the session (at most 8 ASCII characters).

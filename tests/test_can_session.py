@@ -239,13 +239,13 @@ def test_the_console_builds_its_can_plant_for_its_own_leg_and_an_emulator_of_ano
 
     from backend.safety import Safety
     from console.live._build import build_trial
-    from console.live.spec import TrialSpec
+    from console.live.spec import RING_JOINTS, TrialSpec
 
     monkeypatch.setattr("console.live._build._warm_up", lambda *a, **k: None)  # the offline warm-up is not under test
     emu = RigEmulator(SimPlant(make_pilot("sine"), *preset("paper")), channel=channel, pairing_key=KEY).start()
     pool = ThreadPoolExecutor(1)
     try:
-        host = SimpleNamespace(dt=1e-3, store=None, learn_pool=pool, ring=None, safety=Safety())
+        host = SimpleNamespace(dt=1e-3, store=None, learn_pool=pool, ring=None, ring_joints=RING_JOINTS, safety=Safety())
         spec = TrialSpec(plant="can", preset="rig_like", plant_kwargs={"channel": channel, "pairing_key": KEY})
         engine = build_trial(host, spec)
         assert engine.plant.expect_leg == leg_identity(*preset("rig_like"))

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from backend.safety import FAULT_CODES
-from backend.telemetry import SampleRing, StatusBlock
+from backend.telemetry import SampleRing, StatusBlock, sample_dtype
+from console.live.spec import RING_JOINTS
 from console.recording.recorder import read_scalars
 
 pytestmark = pytest.mark.slow
@@ -77,7 +78,7 @@ def test_killing_the_console_makes_the_engine_safe(tmp_path):
         assert r.status_code == 201, r.text
         trial_id = r.json()["id"]
         status = StatusBlock(name=names[1], create=False)
-        ring = SampleRing(name=names[0], create=False)
+        ring = SampleRing(name=names[0], create=False, dtype=sample_dtype(RING_JOINTS))  # the console's record layout
         engine_pid = int(status.read()["pid"])
         time.sleep(1.5)
         assert status.read()["trial_active"] == 1.0 and status.read()["fault_code"] == 0

@@ -25,9 +25,9 @@ import numpy as np
 from backend.safety import FAULT_CODES
 from backend.telemetry import CommandClient, CommandError, SampleRing, StatusBlock
 
-from .spec import EngineConfig
 from .events import Conflict, Event
 from .knobs import FAULT_NAMES
+from .spec import RING_JOINTS, EngineConfig
 from .supervision import ENGINE_LOST
 
 __all__ = ["EngineLink"]
@@ -52,7 +52,7 @@ class EngineLink:
     def _spawn_engine(self, timeout: float) -> None:
         """One engine process with its own shared memory, client and threads (a restart makes a new set)."""
         tag = secrets.token_hex(4)
-        self.ring = SampleRing(1 << 16, name=f"mipexo-ring-{os.getpid()}-{tag}")
+        self.ring = SampleRing(1 << 16, name=f"mipexo-ring-{os.getpid()}-{tag}", dtype=self.sample_dtype)
         self.status_block = StatusBlock(name=f"mipexo-status-{os.getpid()}-{tag}")
         ctx = mp.get_context("spawn")
         cmd_rx, cmd_tx = ctx.Pipe(duplex=False)
@@ -63,6 +63,7 @@ class EngineLink:
             rate=self.rate,
             heartbeat_timeout=self.heartbeat_timeout,
             orphan_grace=self.orphan_grace,
+            joints=RING_JOINTS,
         )
         from . import engine_proc
 
