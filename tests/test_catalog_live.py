@@ -71,7 +71,7 @@ def test_row_filed_at_start(live):
     t = live["start"]
     assert t["status"] == "running" and t["id"] == live["done"]["id"]
     assert t["subject"] == "S01" and t["controller"] == "mip" and t["leg"] == "1dof" and t["pilot"] == "sine"
-    assert t["plant"] == "sim" and t["predictor"] == "ilc" and t["predictor_start"] == "cold"
+    assert t["plant"] == "sim" and t["predictor"] == "robust" and t["predictor_start"] == "cold"
     assert t["gains_start"]["k_s"] == 60.0 and t["gain_preset"] == "soft"
     assert t["console_pid"] == os.getpid() and t["stopped"] is None and t["metrics"] is None
     assert [f["kind"] for f in t["files"]] == ["rrd"]

@@ -15,6 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", default="sim", help="plant registry name (default: sim, the simulated leg)")
     p.add_argument("--preset", default="rig_like", choices=("rig_like", "paper"), help="simulated leg: rig_like (human-scale, sensor effects) or paper (light bar, ideal sensors)")
     p.add_argument("--leg", default="1dof", choices=LEG_NAMES, help="leg of the trials: 1dof (the knee), two-link (the HUALEX hip + knee leg walking with the gait pilot) or bilateral (both legs' hip and knee); the walking legs are simulated only; a trial may ask for another (default: 1dof)")
+    p.add_argument("--pilot-file", default=None, metavar="PATH", help="1-DOF leg, simulated plant: play this CSV pilot (t,theta_h[,heel_strike]; docs/ROBUSTNESS.md) as pilot `file`, the default pilot then; a trial faults (zero torque) when the file ends")
     p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE", help="extra plant constructor argument (repeatable; VALUE parsed as JSON when it can be)")
     p.add_argument("--can-interface", default=None, help="with --plant can: python-can interface (e.g. remote, socketcan, virtual)")
     p.add_argument("--can-channel", default=None, help="with --plant can: python-can channel (e.g. ws://127.0.0.1:54701/, can0)")
@@ -72,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
             leg=getattr(args, "leg", "1dof"),
             record=not args.no_record,
             heartbeat_timeout=args.heartbeat_timeout,
+            pilot_file=args.pilot_file,
         )
     except ParameterError as exc:
         print(f"mipexo serve: {exc}", file=sys.stderr)

@@ -29,7 +29,7 @@ def build_trial(host, spec: TrialSpec) -> Engine:
     if leg_desc.n_joints > 1:
         return _build_walking(host, spec, leg_desc, LEG_NAMES.index(spec.leg))
     from backend.control import AccelParams
-    from sim.pilots import MultiPilot
+    from sim.pilots import make_pilot
     from sim.rig_like import LivePilot, SimLive, preset
     from sim.scenarios import build_engine
 
@@ -37,12 +37,12 @@ def build_trial(host, spec: TrialSpec) -> Engine:
     leg, sensors = preset(spec.preset)
     leg = leg.replace(k_c=sim.k_c, k_b=sim.k_b)
     if spec.plant == "sim":
-        if spec.pilot == "sine":
+        if spec.pilot == "sine":  # amplitude and frequency follow the live knobs
             pilot = LivePilot(sim.amplitude, sim.omega)
-        elif spec.pilot == "multi":
-            pilot = MultiPilot()
+        elif spec.pilot == "file":  # ends the trial with a plant fault (zero torque) at the end of the file
+            pilot = make_pilot("file", path=spec.pilot_file)
         else:
-            raise ParameterError("pilot", spec.pilot, "one of 'sine', 'multi'")
+            pilot = make_pilot(spec.pilot)  # ParameterError names the pilots
         plant = create_plant("sim", pilot=pilot, leg=leg, sensors=sensors, dt=host.dt, **spec.plant_kwargs)
     else:
         extra = {}

@@ -17,14 +17,19 @@ from backend.params import param
 from backend.safety import FAULT_CODES
 from backend.telemetry import CommandError
 
+from sim.pilots import PILOT_PARAMS
+
 from .events import Event
 
-__all__ = ["CONTROLLERS", "PILOTS", "PREDICTORS", "TWO_LINK_MODEL_ERROR", "FAULT_NAMES", "MODE_NAMES", "SimKnobs", "LiveStore", "KnobSync"]
+__all__ = ["CONTROLLERS", "PILOTS", "PREDICTORS", "WALKING_PREDICTORS", "TWO_LINK_MODEL_ERROR", "FAULT_NAMES", "MODE_NAMES", "SimKnobs", "LiveStore", "KnobSync"]
 
 CONTROLLERS = ("mip", "sac")
-PILOTS = ("sine", "multi")
-"""Pilots of the 1-DOF leg; the two-link leg always walks with the gait pilot ("gait")."""
-PREDICTORS = ("ilc", "paper")
+PILOTS = tuple(PILOT_PARAMS) + ("file",)
+"""Pilots of the 1-DOF leg (``sim.pilots``; ``file`` plays ``mipexo serve --pilot-file PATH``); the
+walking legs walk with the gait pilot ("gait")."""
+PREDICTORS = ("robust", "ilc", "paper")
+WALKING_PREDICTORS = ("ilc", "paper")
+"""Predictors of the walking legs (the robust predictor is written for one joint: docs/ROBUSTNESS.md)."""
 TWO_LINK_MODEL_ERROR = 0.2
 """Initial model error of a console started with ``--leg two-link`` (the HUALEX study's default, docs/HUALEX.md)."""
 FAULT_NAMES = {v: k for k, v in FAULT_CODES.items()}

@@ -69,6 +69,8 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
         leg: the default leg of trials, a leg of the registry: "1dof", "two-link", "bilateral" (a trial may ask for another).
         expected_trial_s: expected length of a trial that does not give its ``duration`` (s): a
             recorded trial is refused at start when the recordings disk cannot hold that much.
+        pilot_file: a CSV pilot (``t,theta_h[,heel_strike]``, :mod:`sim.pilot_file`) the 1-DOF
+            trials may play as pilot ``file`` (the default pilot then).
     """
 
     def __init__(
@@ -86,6 +88,7 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
         orphan_grace: float = 3.0,
         leg: str = "1dof",
         expected_trial_s: float = 120.0,
+        pilot_file: str | os.PathLike | None = None,
     ) -> None:
         if leg not in LEGS:
             raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
@@ -94,6 +97,12 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
         from sim.rig_like import preset as _preset
 
         _preset(preset)  # validates the name
+        self.pilot_file = None
+        if pilot_file is not None:  # read now: a bad file is refused before any URL is printed
+            from sim.pilots import make_pilot
+
+            make_pilot("file", path=str(pilot_file))
+            self.pilot_file = str(Path(pilot_file).resolve())
         self.plant = plant
         self.plant_kwargs = dict(plant_kwargs or {})
         self.rate = float(rate)
@@ -109,8 +118,8 @@ class Runtime(EngineLink, EngineSupervision, TrialLifecycle, KnobSync, EventLog)
         self.leg = leg
         self.sim = LiveStore(SimKnobs(model_error=leg_spec(leg).model_error) if leg_spec(leg).n_joints > 1 else SimKnobs())
         self.controller = "mip"
-        self.pilot = "sine"
-        self.predictor = "ilc"
+        self.pilot = "file" if self.pilot_file else "sine"
+        self.predictor = "robust"  # the walking legs take theirs (WALKING_PREDICTORS)
         self._init_events()
         self.sample_dtype = sample_dtype(RING_JOINTS)
         """The ring record: per-joint columns for every leg of the registry (backend.telemetry.sample_dtype)."""

@@ -50,8 +50,10 @@ class TrialSpec:
     """One trial as the console asks for it (picklable)."""
 
     controller: str = "mip"
-    predictor: str = "ilc"
+    predictor: str = "robust"
     pilot: str = "sine"
+    pilot_file: str | None = None
+    """The CSV of ``pilot == "file"`` (``mipexo serve --pilot-file``)."""
     plant: str = "sim"
     plant_kwargs: dict = field(default_factory=dict)
     preset: str = "rig_like"

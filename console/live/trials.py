@@ -15,7 +15,7 @@ from backend.telemetry import CommandError
 from sim.legs import leg_spec
 
 from .events import Conflict, Event
-from .knobs import CONTROLLERS, PILOTS, PREDICTORS
+from .knobs import CONTROLLERS, PILOTS, PREDICTORS, WALKING_PREDICTORS
 from .spec import TrialSpec
 from .supervision import ENGINE_LOST
 from console.recording.space import check_free_space
@@ -62,16 +62,21 @@ class TrialLifecycle:
             pilot = pilot or desc.pilots[0]
         else:
             pilot = pilot or self.pilot
-        predictor = predictor or self.predictor
+        if walking:  # the console's default (robust) is a 1-DOF predictor: a walking leg gets its own default
+            predictor = predictor or (self.predictor if self.predictor in WALKING_PREDICTORS else WALKING_PREDICTORS[0])
+            allowed = WALKING_PREDICTORS
+        else:
+            predictor = predictor or self.predictor
+            allowed = PREDICTORS
         plant = plant or self.plant
         if controller not in CONTROLLERS:
             raise ParameterError("controller", controller, "one of " + ", ".join(map(repr, CONTROLLERS)))
-        if not walking and pilot not in PILOTS:
-            raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, PILOTS)))
+        if not walking:
+            self._check_pilot(pilot)
         if walking and plant != "sim":
             raise ParameterError("leg", leg, f"'1dof' with this plant (the {leg} leg is simulated only)")
-        if predictor not in PREDICTORS:
-            raise ParameterError("predictor", predictor, "one of " + ", ".join(map(repr, PREDICTORS)))
+        if predictor not in allowed:
+            raise ParameterError("predictor", predictor, "one of " + ", ".join(map(repr, allowed)) + f" for the {leg} leg")
         if plant != self.plant:
             raise ParameterError("plant", plant, f"{self.plant!r} (the plant this console was started with)")
         with self._lock:
@@ -104,6 +109,7 @@ class TrialLifecycle:
                 gains=self.gains.current.to_dict(),
                 gain_seq=self._gain_seq,
                 leg=leg,
+                pilot_file=self.pilot_file if pilot == "file" and not walking else None,
             )
             self._trial = {
                 "id": trial_id,
@@ -271,9 +277,18 @@ class TrialLifecycle:
             self._trial["controller"] = mode
         self._emit(Event(time.time(), "controller", source, f"controller {old} -> {mode}", {"old": old, "new": mode}))
 
+    @property
+    def pilots(self) -> tuple[str, ...]:
+        """The 1-DOF pilots this console can play (``file`` only with ``--pilot-file``)."""
+        return PILOTS if self.pilot_file else tuple(p for p in PILOTS if p != "file")
+
+    def _check_pilot(self, pilot: str) -> None:
+        if pilot not in self.pilots:
+            why = " (`file` needs `mipexo serve --pilot-file PATH`)" if pilot == "file" else ""
+            raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, self.pilots)) + why)
+
     def set_pilot(self, pilot: str, *, source: str = "api") -> None:
-        if pilot not in PILOTS:
-            raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, PILOTS)))
+        self._check_pilot(pilot)
         self.pilot = pilot
 
     def set_record(self, on: bool, *, source: str = "api") -> None:

@@ -9,6 +9,7 @@ from pydantic_core import PydanticCustomError
 
 from backend.gains import Gains
 from backend.params import ParameterError, allowed_text, check_value, spec
+from console.live.knobs import PILOTS, PREDICTORS
 from console.live.runtime import SimKnobs
 from sim.legs import LEG_NAMES
 
@@ -75,8 +76,8 @@ class TrialStart(BaseModel):
     model_config = ConfigDict(extra="forbid")
     controller: Optional[Literal["mip", "sac"]] = Field(None, description="MIP or SAC")
     plant: Optional[str] = Field(None, description="plant registry name; must be the console's plant (e.g. 'sim')")
-    pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the walking legs")
-    predictor: Optional[Literal["ilc", "paper"]] = Field(None, description="interaction predictor")
+    pilot: Optional[Literal[PILOTS + ("gait",)]] = Field(None, description="pilot trajectory (simulated plant): " + ", ".join(PILOTS) + " for the 1-DOF leg (`file`: the console's `--pilot-file`), gait (the default) for the walking legs")  # type: ignore[valid-type]
+    predictor: Optional[Literal[PREDICTORS]] = Field(None, description="interaction predictor: robust (the 1-DOF default), ilc (the walking legs' default) or paper (as printed)")  # type: ignore[valid-type]
     leg: Optional[Literal[LEG_NAMES]] = Field(None, description="which leg of the registry: " + ", ".join(LEG_NAMES) + " (default: the console's, `mipexo serve --leg`)")  # type: ignore[valid-type]
     duration: Optional[float] = Field(None, gt=0, description="expected length of the trial [s] (default: the console's, 120 s): a recorded trial is refused (409) when the recordings disk cannot hold that much")
     speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))

@@ -28,7 +28,7 @@ import viser.uplot as uplot
 
 from backend.gains import Gains
 from backend.params import ParameterError, spec
-from console.live.runtime import CONTROLLERS, LEGS, PILOTS, Conflict, Event, Runtime
+from console.live.runtime import CONTROLLERS, LEGS, Conflict, Event, Runtime
 from sim.legs import LEGS as _REGISTRY
 from sim.legs import leg_spec
 
@@ -210,7 +210,7 @@ class ConsoleView(ViewFrames):
         with gui.add_folder("Trial"):
             self.controller = gui.add_dropdown("Controller", CONTROLLERS, initial_value=rt.controller, hint="MIP or SAC; switchable during a trial")
             self.leg = gui.add_dropdown("Leg", LEGS if rt.plant == "sim" else ("1dof",), initial_value=rt.leg, hint="leg of the next trial: 1dof (knee), two-link (hip + knee, walking), bilateral (both legs)")
-            self.pilot = gui.add_dropdown("Pilot", PILOTS, initial_value=rt.pilot, hint="pilot trajectory of the next 1-DOF trial (the walking legs walk)")
+            self.pilot = gui.add_dropdown("Pilot", rt.pilots, initial_value=rt.pilot, hint="pilot trajectory of the next 1-DOF trial (the walking legs walk)")
             self.start_btn = gui.add_button("Start trial", color="green")
             self.stop_btn = gui.add_button("Stop trial")
             self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
