@@ -64,7 +64,7 @@ def test_sac_with_measured_acceleration_matches_its_sampled_closed_form():
 
 # -- more than the 2x of a replaying predictor ------------------------------------------------
 class _Replay:
-    """Predicts the pilot exactly as it is now (its true angle and velocity): delta = 0 in NOTES.md."""
+    """Predicts the pilot exactly as it is now (its true angle and velocity): delta = 0 in docs/PAPER.md."""
 
     def reset(self) -> None: ...
 
@@ -85,7 +85,7 @@ def _ratio(predictor, *, sensors=None, pilot=None, T=12.0, model_error=0.0):
 
 def test_a_replaying_predictor_gives_2x_and_the_robust_one_far_more():
     replay_steady, _, _ = _ratio(_Replay())
-    assert 1.8 < replay_steady < 2.2  # the physics of NOTES.md: e_MIP = Z theta_h / (Z + 2K)
+    assert 1.8 < replay_steady < 2.2  # the physics of docs/PAPER.md: e_MIP = Z theta_h / (Z + 2K)
     steady, whole, peak = _ratio("robust", model_error=0.1)
     assert steady > 5 * replay_steady  # it anticipates: learns the lead the exoskeleton needs
     assert whole > 1.5 * replay_steady

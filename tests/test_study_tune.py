@@ -1,7 +1,7 @@
 """``tune``: Optuna ask/tell on Dask finds the optimum we can compute, honours the constraints, resumes.
 
 The known answer: the anticipating predictor learns θ_target,n+1 = θ̂_n + L ê_n, so the
-repeating error shrinks as e_n+1 = (1 - L K / (Z + 2K)) e_n (NOTES.md). On the paper's
+repeating error shrinks as e_n+1 = (1 - L K / (Z + 2K)) e_n (docs/PAPER.md). On the paper's
 light bar Z << K, so the dead-beat gain is L = 2 and the RMSE over a run is smallest there:
 an interior optimum of ``gains.learn_gain``, which we also find by brute force below.
 """

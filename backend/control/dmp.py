@@ -71,7 +71,7 @@ def lwr_update(w, P, psi, x, y, lam, psi_min):
 
     P_i <- (1/lam) (P_i - P_i x x^T P_i / (lam/psi_i + x^T P_i x));   w_i <- w_i + psi_i P_i x e_i,
     with e_i = y - w_i^T x.  The covariance is updated first (the gain form of RLS);
-    Alg. 1 as printed omits psi_i in line 6 (NOTES.md).  Kernels with psi_i < psi_min
+    Alg. 1 as printed omits psi_i in line 6 (docs/PAPER.md).  Kernels with psi_i < psi_min
     are skipped so that their covariance does not wind up under forgetting.
 
     Args:
@@ -123,7 +123,7 @@ def lwr_batch(w0, psi, X, y, lam, p0, psi_min):
 
 
 class Oscillator:
-    """Limit-cycle oscillator, eq. 1 with the sign corrected (NOTES.md):
+    """Limit-cycle oscillator, eq. 1 with the sign corrected (docs/PAPER.md):
 
         tau z' = -(mu/E0)(E - E0) z - k^2 u,   tau u' = z,   E = (z^2 + k^2 u^2)/2.
 

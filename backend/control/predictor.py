@@ -6,7 +6,7 @@ Two learning modes, one per-tick path:
     Eq. 3 as printed (features [z, sqrt(E0)]) learning, once per gait cycle,
     the exoskeleton's recorded angle theta_d = theta (eq. 5, Alg. 1).  It replays
     the exoskeleton's own lagging motion, so its torque tends to zero and MIP
-    tends to SAC (NOTES.md).
+    tends to SAC (docs/PAPER.md).
 
 ``ilc`` (default)
     Anticipates, in the spirit of iterative learning control.  From each gait
@@ -19,7 +19,7 @@ Two learning modes, one per-tick path:
     harmonic by harmonic; theta_eff = theta + a (theta_hat - theta) is the
     prediction actually applied (a = authority), and the target is low-passed
     to ``n_harmonics``.  With L ~ 2 the error contracts by
-    |1 - L K / (Z + 2K)| per cycle (NOTES.md): nearly dead-beat.  A gate on
+    |1 - L K / (Z + 2K)| per cycle (docs/PAPER.md): nearly dead-beat.  A gate on
     the predictor's authority drops it to zero at once when the pilot leaves
     the pattern learned in the last cycle (by more than the tolerance tied to
     the change seen from one cycle to the next) and recovers it over

@@ -28,7 +28,7 @@
 
 With delta = 0 eq. 6 gives tau_hat = tau_h (exactly, for k_s = k_c_hat, k_d =
 k_b_hat): the pilot's own torque again, the 2x of a replaying predictor and no
-more (NOTES.md); what beats 2x is delta.
+more (docs/PAPER.md); what beats 2x is delta.
 """
 
 from __future__ import annotations
