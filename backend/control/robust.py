@@ -34,7 +34,7 @@ more (docs/PAPER.md); what beats 2x is delta.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -43,7 +43,7 @@ from ..params import ParameterError
 from ..types import PlantState, Prediction
 from .phase import PhaseEstimator, PhaseParams
 
-__all__ = ["RobustPredictor", "STATE_FORMAT", "STATE_VERSION", "read_state_file", "write_state_file"]
+__all__ = ["RobustPredictor", "StateSnapshot", "STATE_FORMAT", "STATE_VERSION", "read_state_file", "write_state_file"]
 
 TWO_PI = 2.0 * math.pi
 STATE_FORMAT = "mipexo-predictor-state"
@@ -219,8 +219,32 @@ class RobustPredictor:
         self.learn_seconds.append(res["seconds"])
 
     # -- warm start ------------------------------------------------------------------------------
-    def to_state(self, meta: dict | None = None) -> dict:
-        """The learned state as a JSON-able dict (versioned; ``meta`` names the pilot/leg it was learned on)."""
+    def snapshot(self) -> "StateSnapshot":
+        """The learned state's references, taken in O(1) (no copy): call it where the predictor is not stepped
+        (between two ticks, in the control thread), then :meth:`to_state` from it anywhere.
+
+        Safe because learning never changes the arrays in place: ``_apply`` replaces them
+        (and runs in :meth:`step`), so the references taken between two ticks stay one
+        consistent cycle's state while the predictor goes on learning.
+        """
+        return StateSnapshot(self._spec, self._mean, self._power, self._e_max, self.phase.omega, self.cycles_learned)
+
+    def settle(self, timeout: float = 2.0) -> bool:
+        """Apply a learning result still in flight (``learn_async``); only while the predictor is not stepped
+        (a stopped trial).  Returns True if one was applied."""
+        pend, self._pending = self._pending, None
+        if pend is None:
+            return False
+        self._apply(pend.result(timeout))
+        return True
+
+    def to_state(self, meta: dict | None = None, *, snapshot: "StateSnapshot | None" = None) -> dict:
+        """The learned state as a JSON-able dict (versioned; ``meta`` names the pilot/leg it was learned on).
+
+        ``snapshot``: a :meth:`snapshot` taken earlier (the live engine takes it between two
+        ticks and builds the dict in its command thread); default: the state now.
+        """
+        s = snapshot or self.snapshot()
         return {
             "format": STATE_FORMAT,
             "version": STATE_VERSION,
@@ -228,14 +252,14 @@ class RobustPredictor:
             "grid": self._M,
             "n_harmonics": self.params.n_harmonics,
             "meta": meta or {},
-            "omega": self.phase.omega,
-            "lead_re": self._spec.real.tolist(),
-            "lead_im": self._spec.imag.tolist(),
-            "mean_re": self._mean.real.tolist(),
-            "mean_im": self._mean.imag.tolist(),
-            "power": self._power.tolist(),
-            "e_max": self._e_max if math.isfinite(self._e_max) else 1e9,
-            "cycles_learned": self.cycles_learned,
+            "omega": s.omega,
+            "lead_re": s.spec.real.tolist(),
+            "lead_im": s.spec.imag.tolist(),
+            "mean_re": s.mean.real.tolist(),
+            "mean_im": s.mean.imag.tolist(),
+            "power": s.power.tolist(),
+            "e_max": s.e_max if math.isfinite(s.e_max) else 1e9,
+            "cycles_learned": s.cycles_learned,
         }
 
     def from_state(self, state: dict, *, expect_meta: dict | None = None) -> None:
@@ -252,6 +276,22 @@ class RobustPredictor:
                 raise ParameterError(f"warm-start.meta.{key}", got, f"{want!r}: the state was learned on another {key}")
         self._initial = state
         self.reset()
+
+
+class StateSnapshot(NamedTuple):
+    """References to one consistent learned state (:meth:`RobustPredictor.snapshot`)."""
+
+    spec: np.ndarray
+    """D_k, the lead's harmonics."""
+    mean: np.ndarray
+    """<E_k>, the averaged error harmonics."""
+    power: np.ndarray
+    """<|E_k|^2>."""
+    e_max: float
+    """Largest error of the last learned cycle (rad)."""
+    omega: float
+    """The phase estimate's frequency (rad/s)."""
+    cycles_learned: int
 
 
 class _LeadJob:

@@ -18,10 +18,12 @@ import os
 import queue
 import threading
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
 from ._store import Catalog, CatalogError
+from ._warm import load_warm_start
 
 __all__ = ["CatalogLink", "attach", "recover_interrupted", "process_start"]
 
@@ -131,7 +133,7 @@ class CatalogLink:
         self.active_session: int | None = None
         """Session of the next trials (set through ``POST /api/sessions`` or :meth:`use_session`)."""
         self.current: dict | None = None
-        """The running trial as filed: id, predictor_start, warm_start_from, gain_preset."""
+        """The running trial as filed: id, session_id, predictor_start, warm_start_from, gain_preset."""
         self.last: dict | None = None
         self.dropped = 0
         """Writes given up (no catalogue, or a catalogue that broke)."""
@@ -158,6 +160,7 @@ class CatalogLink:
 
     def close(self, timeout: float = 60.0) -> None:
         self.runtime.unsubscribe(self._on_event)
+        self.runtime.warm_start_source = None
         self.sync(timeout)
         self._q.put(None)
         if self._thread is not None:
@@ -315,7 +318,7 @@ class CatalogLink:
             "meta": {"source": ev.source, "recordings": str(Path(rt.recordings).resolve())},
         }
         self._marks, self._faults, self._modes = [], [], [trial.get("controller")]
-        self.current = {"id": tid, "predictor_start": fields["predictor_start"], "warm_start_from": fields["warm_start_from"], "gain_preset": None}
+        self.current = {"id": tid, "session_id": self.active_session, "predictor_start": fields["predictor_start"], "warm_start_from": fields["warm_start_from"], "gain_preset": None}
         files = [("rrd", Path(rt.recordings) / f"{stem}.rrd") for stem in trial.get("recordings", [])]
         cur = self.current
 
@@ -339,6 +342,7 @@ class CatalogLink:
         rate = trial.get("rate") or rt.rate
         stems = list(trial.get("recordings", []))
         plant_log = Path(rt.recordings) / f"{tid}.can.log"
+        warm = trial.get("warm_start_file")  # the learned predictor state (console/live/_warm.py)
         end = {
             "stopped": trial.get("stopped", ev.time),
             "ticks": ticks,
@@ -356,6 +360,8 @@ class CatalogLink:
                 c.add_file(tid, "rrd", Path(rt.recordings) / f"{stem}.rrd")
             if plant_log.is_file():
                 c.add_file(tid, "can_log", plant_log)
+            if warm and Path(warm).is_file():
+                c.add_file(tid, "warm_start", Path(warm))
             rrds, _ = _finalise_files(c, tid)
             m, err = _metrics_of(c, tid, rrds)
             if err:
@@ -384,6 +390,7 @@ def attach(runtime, *, path: str | os.PathLike | None = None, app=None) -> Catal
         cat, err = None, str(exc)
         print(f"mipexo: {exc} -- trials are still recorded, not filed", file=sys.stderr, flush=True)
     link = CatalogLink(runtime, cat, error=err).start()
+    runtime.warm_start_source = partial(load_warm_start, link)  # a trial's ``warm_start``: an id or "offer"
     if err:
         runtime.notify("catalog", "catalog", f"catalogue unavailable, trials are recorded but not filed: {err}")
     if app is not None:

@@ -30,6 +30,7 @@ class CatalogGui:
             self.load_btn = gui.add_button("Load preset", hint="set the gains to the preset (the engine slews to them)")
             self.name = gui.add_text("Preset name", initial_value="")
             self.save_btn = gui.add_button("Save gains as preset", hint="save the current gains under this name (for the session's subject)")
+            self.warm = gui.add_checkbox("Warm start", initial_value=False, hint="start the next 1-DOF trial's predictor from the offered state (the line above names the trial); off: cold")
         self.load_btn.on_click(lambda e: self._guard(self.load))
         self.save_btn.on_click(lambda e: self._guard(self.save))
         self.refresh()
@@ -56,6 +57,10 @@ class CatalogGui:
         if (names or (NONE,)) != tuple(self.choice.options):
             self.choice.options = names or (NONE,)
         self.info.content = self.status_line()
+
+    def warm_start(self) -> str | None:
+        """What the view's Start passes as ``warm_start``: ``"offer"`` when the box is ticked, else None (cold)."""
+        return "offer" if self.warm.value else None
 
     def load(self) -> None:
         name = self.choice.value
@@ -95,5 +100,5 @@ class CatalogGui:
 
 
 def add_catalog_gui(server, runtime, link, *, say: Callable[[str], None]) -> CatalogGui:
-    """The *Presets* folder: session line, preset dropdown, load, name, save; predictor warm/cold."""
+    """The *Presets* folder: session line, preset dropdown, load, name, save; predictor warm/cold and the Warm start box."""
     return CatalogGui(server, runtime, link, say)

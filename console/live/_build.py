@@ -11,7 +11,7 @@ from backend.plant import create_plant
 from ._sinks import RingSink
 from .spec import ACCEL_CUTOFF_HZ, TrialSpec
 
-__all__ = ["build_trial", "settle_heap"]
+__all__ = ["build_trial", "live_leg", "live_pilot", "settle_heap"]
 
 
 def settle_heap() -> None:
@@ -29,20 +29,13 @@ def build_trial(host, spec: TrialSpec) -> Engine:
     if leg_desc.n_joints > 1:
         return _build_walking(host, spec, leg_desc, LEG_NAMES.index(spec.leg))
     from backend.control import AccelParams
-    from sim.pilots import make_pilot
-    from sim.rig_like import LivePilot, SimLive, preset
     from sim.scenarios import build_engine
 
-    sim = SimLive.from_dict({k: v for k, v in spec.sim.items() if k in SimLive.__dataclass_fields__}) if spec.sim else SimLive()
-    leg, sensors = preset(spec.preset)
-    leg = leg.replace(k_c=sim.k_c, k_b=sim.k_b)
+    from ._warm import predictor_meta
+
+    leg, sensors, sim = live_leg(spec)
     if spec.plant == "sim":
-        if spec.pilot == "sine":  # amplitude and frequency follow the live knobs
-            pilot = LivePilot(sim.amplitude, sim.omega)
-        elif spec.pilot == "file":  # ends the trial with a plant fault (zero torque) at the end of the file
-            pilot = make_pilot("file", path=spec.pilot_file)
-        else:
-            pilot = make_pilot(spec.pilot)  # ParameterError names the pilots
+        pilot = live_pilot(spec)
         plant = create_plant("sim", pilot=pilot, leg=leg, sensors=sensors, dt=host.dt, **spec.plant_kwargs)
     else:
         extra = {}
@@ -64,8 +57,34 @@ def build_trial(host, spec: TrialSpec) -> Engine:
     )
     engine.safety = host.safety  # one latch across trials
     engine.sink = RingSink(host.ring, host, plant, joints=leg_desc.joints, ring_joints=host.ring_joints, leg=LEG_NAMES.index(spec.leg))
+    if spec.warm_state is not None:  # before the first tick: engine.start() resets the predictor from it
+        if not hasattr(engine.predictor, "from_state"):
+            raise ParameterError("warm_start", spec.predictor, "the 'robust' predictor (the only one that stores a learned state)")
+        engine.predictor.from_state(spec.warm_state, expect_meta=predictor_meta(spec, pilot=getattr(plant, "pilot", None), leg=leg))
     _warm_up(host, spec, leg, sensors)
     return engine
+
+
+def live_leg(spec: TrialSpec):
+    """(LegParams, SensorParams, SimLive) of a 1-DOF trial: the preset's leg with the live coupling knobs."""
+    from sim.rig_like import SimLive, preset
+
+    sim = SimLive.from_dict({k: v for k, v in spec.sim.items() if k in SimLive.__dataclass_fields__}) if spec.sim else SimLive()
+    leg, sensors = preset(spec.preset)
+    return leg.replace(k_c=sim.k_c, k_b=sim.k_b), sensors, sim
+
+
+def live_pilot(spec: TrialSpec):
+    """The simulated pilot of a 1-DOF trial (ParameterError names the pilots)."""
+    from sim.pilots import make_pilot
+    from sim.rig_like import LivePilot
+
+    sim = live_leg(spec)[2]
+    if spec.pilot == "sine":  # amplitude and frequency follow the live knobs
+        return LivePilot(sim.amplitude, sim.omega)
+    if spec.pilot == "file":  # ends the trial with a plant fault (zero torque) at the end of the file
+        return make_pilot("file", path=spec.pilot_file)
+    return make_pilot(spec.pilot)
 
 def _build_walking(host, spec: TrialSpec, leg_desc, code: int) -> Engine:
     """A walking leg (two-link, bilateral) with the gait pilot (docs/HUALEX.md's simulation: uniform rods, ideal sensors)."""

@@ -51,6 +51,7 @@ from backend.telemetry import (
 )
 
 from ._build import build_trial
+from ._warm import engine_predictor_state
 from .spec import ACCEL_CUTOFF_HZ, LEGS, EngineConfig, TrialSpec
 
 __all__ = ["EngineConfig", "TrialSpec", "main", "ACCEL_CUTOFF_HZ", "LEGS"]
@@ -70,6 +71,9 @@ class EngineHost:
         self.store = GainStore()
         self.safety = Safety()
         self.engine: Engine | None = None
+        self.spec: TrialSpec | None = None
+        self.stopped: tuple[Engine, TrialSpec] | None = None
+        """The last stopped trial's engine and spec (its predictor state is read after the stop)."""
         self.trial = 0
         self.gain_seq = 0
         self.mode = "mip"
@@ -201,7 +205,7 @@ class EngineHost:
             self.mode, self.mode_code = spec.controller, MODE_CODES[spec.controller]
             self.clock.stats.reset()
             self.clock.overruns = self.clock.skipped = 0
-            self.engine = engine
+            self.engine, self.spec = engine, spec
             return time.monotonic()
 
         t0 = self._in_loop(swap)
@@ -212,7 +216,7 @@ class EngineHost:
             eng = self.engine
             if eng is None:
                 return {"ticks": 0, "trial": self.trial, "was_running": False}
-            self.engine = None
+            self.engine, self.stopped = None, (eng, self.spec)
             try:
                 eng.stop()
             except Exception:
@@ -227,6 +231,10 @@ class EngineHost:
             }
 
         return self._in_loop(stop)
+
+    def cmd_predictor_state(self, msg: dict) -> dict:
+        """The running or just-stopped trial's predictor state (``to_state()``), copied in this thread."""
+        return engine_predictor_state(self)
 
     def cmd_estop(self, msg: dict) -> dict:
         self.safety.estop()  # flag: latches on the next check even before the action runs

@@ -62,4 +62,6 @@ class TrialSpec:
     gain_seq: int = 0
     leg: str = "1dof"
     """A leg of the registry (sim.legs): "1dof", or a walking leg ("two-link", "bilateral") with the gait pilot."""
+    warm_state: dict | None = None
+    """A robust predictor state (``RobustPredictor.to_state()``, checked by the console) to start from; None: cold."""
 

@@ -6,6 +6,7 @@ changes are serialised by ``Runtime._lock``.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 from pathlib import Path
@@ -18,12 +19,13 @@ from .events import Conflict, Event
 from .knobs import CONTROLLERS, PILOTS, PREDICTORS, WALKING_PREDICTORS
 from .spec import TrialSpec
 from .supervision import ENGINE_LOST
+from ._warm import WarmStartLifecycle, check_warm_state
 from console.recording.space import check_free_space
 
 __all__ = ["TrialLifecycle"]
 
 
-class TrialLifecycle:
+class TrialLifecycle(WarmStartLifecycle):
     """Trials, the operator's leg/controller/pilot/record choices, marks and the recordings directory."""
 
     # -- trials ------------------------------------------------------------------
@@ -41,6 +43,7 @@ class TrialLifecycle:
         leg: str | None = None,
         speed: float | None = None,
         duration: float | None = None,
+        warm_start: str | None = None,
         source: str = "api",
     ) -> dict:
         """Start a trial; raises Conflict if one is running or a fault is latched, ParameterError on bad names.
@@ -51,6 +54,9 @@ class TrialLifecycle:
         (s, default ``Runtime.expected_trial_s``) is the trial's expected length: a
         recorded trial is refused (Conflict) when the recordings disk has less free
         space than that length needs (:func:`console.recording.space.check_free_space`).
+        ``warm_start`` (a catalogue trial id, or ``"offer"``) starts the robust predictor
+        from that trial's learned state; one of another pilot, leg or preset is refused
+        (ParameterError naming the field, console/live/_warm.py).
         """
         leg = leg or self.leg
         desc = leg_spec(leg)  # ParameterError names the registered legs
@@ -79,6 +85,7 @@ class TrialLifecycle:
             raise ParameterError("predictor", predictor, "one of " + ", ".join(map(repr, allowed)) + f" for the {leg} leg")
         if plant != self.plant:
             raise ParameterError("plant", plant, f"{self.plant!r} (the plant this console was started with)")
+        warm = self._choose_warm_start(warm_start, leg=leg, pilot=pilot, predictor=predictor, walking=walking)
         with self._lock:
             if self._trial is not None:
                 raise Conflict(f"trial {self._trial['id']} is running: stop it first")
@@ -111,6 +118,9 @@ class TrialLifecycle:
                 leg=leg,
                 pilot_file=self.pilot_file if pilot == "file" and not walking else None,
             )
+            if warm is not None:
+                check_warm_state(warm.state, tspec, source=f"trial {warm.trial_id}", dt=self.dt)
+                tspec = dataclasses.replace(tspec, warm_state=warm.state)
             self._trial = {
                 "id": trial_id,
                 "number": no,
@@ -123,6 +133,8 @@ class TrialLifecycle:
                 "started": time.time(),
                 "rate": self.rate,
                 "recording": None,
+                "predictor_start": "warm" if warm is not None else "cold",
+                "warm_start_from": warm.trial_id if warm is not None else None,
             }
             self._gain_pending.clear()  # the trial starts with the current gains applied
             if self.record:  # before the first tick, so that the recording has every tick
@@ -225,6 +237,8 @@ class TrialLifecycle:
                     reply = self.client.call("stop_trial", timeout=2.0)
                 except CommandError as exc:
                     reply = {"ticks": None, "error": str(exc)}
+            if reply.get("was_running"):  # its learned predictor, for the next trial's warm start
+                self._keep_predictor_state(self._trial)
             ticks = reply.get("ticks")
             rec_summary = None
             if self._recorder is not None:

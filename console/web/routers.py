@@ -39,7 +39,7 @@ RT = Annotated[Runtime, Depends(get_runtime)]
 
 
 def _param_error(exc: ParameterError) -> JSONResponse:
-    name = exc.field.split(".")[-1]
+    name = "warm_start" if exc.field.startswith("warm_start") else exc.field.split(".")[-1]  # warm_start.meta.leg.k_c: the body's warm_start
     return JSONResponse(
         status_code=422,
         content=jsonable_encoder(

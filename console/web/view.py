@@ -276,7 +276,8 @@ class ConsoleView(ViewFrames):
         leg = self.leg.value
         if leg_spec(leg).n_joints > 1:
             return {"controller": self.controller.value, "leg": leg}
-        return {"controller": self.controller.value, "pilot": self.pilot.value, "leg": leg}
+        warm = self.catalog_gui.warm_start() if self.catalog_gui is not None else None  # the Presets folder's Warm start box
+        return {"controller": self.controller.value, "pilot": self.pilot.value, "leg": leg, "warm_start": warm}
 
     def _show_leg(self, leg: str) -> None:
         """Show one leg with its plots; hide the others."""
