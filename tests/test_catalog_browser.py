@@ -204,3 +204,31 @@ def test_view_saves_a_gain_preset(console, browser):
     assert p["gains"] == rt.gains.current.to_dict() and p["source"] == "viser" and p["subject"] == link.catalog.session(link.active_session)["subject"]
     pg.get_by_text("predictor").first.wait_for(timeout=10_000)
     pg.close()
+
+
+def test_view_starts_a_trial_warm_from_the_offer(console, browser):
+    """The Presets folder's Warm start box: the view's Start then asks for the offer (S01's MIP trial)."""
+    rt, view, api, link, ids = console
+    s01 = [s for s in httpx.get(api.url + "/api/sessions").json() if s["subject"] == "S01"][0]
+    httpx.put(api.url + "/api/sessions/active", json={"session": s01["id"]}).raise_for_status()
+    offer = httpx.get(api.url + "/api/trials/warm-start", params={"leg": "1dof", "pilot": "sine"}).json()
+    assert offer["trial_id"] == ids["mip"]
+    pg = browser.new_page()
+    pg.goto(view.url)
+    pg.get_by_text("Warm start").first.wait_for(timeout=60_000)
+    pg.get_by_text(f"warm start offered (trial {ids['mip']})").first.wait_for(timeout=10_000)
+    pg.locator("xpath=//label[text()='Warm start']/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input").click()
+    deadline = time.time() + 10
+    while time.time() < deadline and not view.catalog_gui.warm.value:  # the box's update reached the server
+        time.sleep(0.05)
+    assert view.catalog_gui.warm.value
+    pg.get_by_role("button", name="Start trial", exact=True).click()
+    deadline = time.time() + 20
+    while time.time() < deadline and rt.trial is None:
+        time.sleep(0.1)
+    trial = rt.trial
+    assert trial is not None, (view.message.content, view.catalog_gui.warm.value)
+    assert trial["predictor_start"] == "warm" and trial["warm_start_from"] == ids["mip"]
+    pg.get_by_text(f"warm (from {ids['mip']})").first.wait_for(timeout=10_000)  # the Presets line
+    rt.stop_trial(source="test")
+    pg.close()

@@ -34,11 +34,13 @@ LEARN_S = 7.0  # the first trial: ~7 cycles of the 1 Hz pilot
 SHORT_S = 3.2  # the cold and the warm trial: two cycles and a margin
 
 
-def _run(rt, api, seconds: float, **body) -> tuple[dict, dict, np.ndarray]:
+def _run(rt, api, seconds: float, *, during=None, **body) -> tuple[dict, dict, np.ndarray]:
     r = api.post("/api/trials", json=body)
     assert r.status_code == 201, r.text
     while rt.status()["trial_time"] < seconds:
         time.sleep(0.05)
+    if during is not None:
+        during()
     done = api.post("/api/trials/current/stop").json()
     return r.json(), done, rt.history.last(int(done["ticks"]))
 
@@ -67,7 +69,7 @@ def warm(tmp_path_factory):
         assert api.post("/api/sessions", json={"subject": "S01", "operator": "test"}).status_code == 201
         out["offer_before"] = api.get("/api/trials/warm-start", params={"leg": "1dof", "pilot": "sine"}).json()
         out["refused_offer_before"] = api.post("/api/trials", json={"warm_start": "offer"})
-        out["learn"] = _run(rt, api, LEARN_S, controller="mip")
+        out["learn"] = _run(rt, api, LEARN_S, controller="mip", during=lambda: out.setdefault("running", rt.client.call("predictor_state")))
         assert link.sync(60.0)
         out["offer"] = api.get("/api/trials/warm-start", params={"leg": "1dof", "pilot": "sine"}).json()
         out["warm"] = _run(rt, api, SHORT_S, controller="mip", warm_start="offer")
@@ -163,3 +165,29 @@ def test_a_state_of_another_preset_is_refused_by_name(warm):
     with pytest.raises(ParameterError) as exc:
         check_warm_state(state | {"version": 99}, TrialSpec(), source="trial x", dt=1e-3)
     assert exc.value.field == "warm_start.version"
+
+
+def test_the_engine_hands_over_a_running_trials_state(warm):
+    """Command ``predictor_state`` during the trial: the state so far, named for the running trial."""
+    r = warm["running"]
+    assert r["running"] is True and r["trial"] == warm["learn"][0]["number"]
+    st = r["state"]
+    assert st["format"] == STATE_FORMAT and st["cycles_learned"] >= 4
+    final = json.loads(Path(warm["learn"][1]["warm_start_file"]).read_text())
+    assert st["meta"] == final["meta"] and st["cycles_learned"] <= final["cycles_learned"]
+
+
+def test_a_snapshot_is_one_cycles_state_while_learning_goes_on():
+    """The safe point: a snapshot's references do not change when the predictor learns on (arrays are replaced, not written)."""
+    from sim.scenarios import build_engine
+
+    eng = build_engine(controller="mip", predictor="robust")
+    eng.start()
+    eng.run_lockstep(3000)
+    pred = eng.predictor
+    snap = pred.snapshot()
+    before = pred.to_state(snapshot=snap)
+    eng.run_lockstep(3000)  # three more learned cycles
+    assert pred.cycles_learned >= before["cycles_learned"] + 2
+    assert pred.to_state(snapshot=snap) == before
+    assert pred.to_state()["lead_re"] != before["lead_re"]
