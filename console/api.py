@@ -39,6 +39,7 @@ from backend.gains import Gains
 from backend.params import ParameterError, allowed_text, check_value, spec
 from backend.telemetry import GAIT_COLUMNS, JOINT_COLUMNS, CommandError
 
+from . import security as _security
 from .runtime import Conflict, Event, Runtime, SimKnobs
 
 __all__ = ["create_app", "get_runtime", "model_from_params", "GainsUpdate", "SimUpdate"]
@@ -198,8 +199,8 @@ telemetry_router = APIRouter(tags=["telemetry"])
 
 
 @status_router.get("/status", summary="Engine, loop timing, fault, trial and recording state")
-def get_status(rt: RT) -> dict:
-    return _clean(rt.status())
+def get_status(rt: RT, request: Request) -> dict:
+    return _clean({**rt.status(), "control": request.app.state.security.lease.status()})
 
 
 @status_router.get("/events", summary="Recent events (gain changes, marks, faults, trials)")
@@ -389,13 +390,22 @@ async def telemetry(ws: WebSocket, rate: float = 50.0):
 
 
 # -- factory -----------------------------------------------------------------------------
-def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], Runtime] | None = None) -> FastAPI:
+def create_app(
+    runtime: Runtime | None = None,
+    *,
+    runtime_factory: Callable[[], Runtime] | None = None,
+    security: "_security.Security | None" = None,
+) -> FastAPI:
     """The console's FastAPI app.
 
     Args:
         runtime: a started runtime the caller owns (the app does not close it).
         runtime_factory: builds and starts a runtime at startup; the app closes it at shutdown.
+        security: tokens, allowlists and control lease (console.security), shared with the view;
+            default: new random tokens and no allowed port yet (:class:`ApiServerThread` adds its own),
+            i.e. closed until configured.
     """
+    sec = security if security is not None else _security.Security.create()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -403,6 +413,7 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
         if getattr(app.state, "runtime", None) is None and runtime_factory is not None:
             owned = await asyncio.to_thread(runtime_factory)
             app.state.runtime = owned
+            sec.bind_events(owned.emit_event)
         try:
             yield
         finally:
@@ -417,6 +428,9 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
         lifespan=lifespan,
     )
     app.state.runtime = runtime
+    if runtime is not None:
+        sec.bind_events(runtime.emit_event)
+    _security.install(app, sec)
 
     @app.exception_handler(ParameterError)
     async def _on_param_error(request: Request, exc: ParameterError):
@@ -452,6 +466,7 @@ class ApiServerThread:
         import uvicorn
 
         self.host, self.port = host, port
+        app.state.security.add_port(port)
         self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on"))
         self.thread = threading.Thread(target=self.server.run, name="mipexo-api", daemon=True)
 

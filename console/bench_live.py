@@ -179,6 +179,7 @@ def run_live(args) -> dict:
 
     from .api import ApiServerThread, create_app
     from .runtime import Runtime
+    from .security import Security
     from .view import ConsoleView
 
     duration = float(getattr(args, "duration", None) or 60.0)
@@ -197,21 +198,22 @@ def run_live(args) -> dict:
     rt = Runtime(recordings=rec_dir, rate=rate, leg=leg).start()
     view = api = ws = None
     try:
-        view = ConsoleView(rt, port=_free_port()).start()
-        api = ApiServerThread(create_app(rt), port=_free_port()).start()
+        sec = Security.create()  # the console as served: tokens on, the page signs in with ?token=
+        view = ConsoleView(rt, port=_free_port(), security=sec).start()
+        api = ApiServerThread(create_app(rt, security=sec), port=_free_port()).start()
         out["realtime"] = {"policy": rt.engine_info.get("rt"), "detail": rt.engine_info.get("rt_detail")}
         with sync_playwright() as p:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
             page = ctx.new_page()
             t0 = time.monotonic()
-            page.goto(view.url)
+            page.goto(sec.url(view.url + "/"))
             if browser_nice is not None:
                 out["browser_nice"] = {"nice": browser_nice, "processes": _renice_browser(profile, browser_nice)}
             label = page.locator("label", has_text="k_s (N·m/rad)").first
             label.wait_for(timeout=60_000)
             out["browser_load_s"] = time.monotonic() - t0
             sid = label.get_attribute("for")
-            ws = _WsClient(f"ws://127.0.0.1:{api.port}/api/telemetry?rate=50").start()
+            ws = _WsClient(sec.url(f"ws://127.0.0.1:{api.port}/api/telemetry?rate=50")).start()
             time.sleep(1.0)  # page settled, WS connected
             trial = rt.start_trial(controller="mip", leg=leg, source="bench")
             t_start = time.monotonic()

@@ -42,6 +42,7 @@ from backend.safety import FAULT_CODES
 from backend.telemetry import SAMPLE_DTYPE, CommandClient, CommandError, SampleRing, StatusBlock
 
 from .engine_proc import LEGS, EngineConfig, TrialSpec
+from .security import current_principal
 
 __all__ = ["Runtime", "LiveStore", "Event", "Conflict", "SimKnobs", "CONTROLLERS", "PILOTS", "PREDICTORS", "LEGS", "TWO_LINK_MODEL_ERROR"]
 
@@ -87,6 +88,8 @@ class Event:
     source: str
     text: str
     data: dict = field(default_factory=dict)
+    who: dict | None = None
+    """Who caused it: ``{"role", "address", "client"}`` (console.security), None for the console itself."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -310,11 +313,19 @@ class Runtime:
         except ValueError:
             pass
 
+    def emit_event(self, kind: str, text: str, data: dict | None = None, *, source: str = "console") -> None:
+        """Record an event from outside the runtime (e.g. a change of control, console.security)."""
+        self._emit(Event(time.time(), kind, source, text, dict(data or {})))
+
     def _emit(self, ev: Event) -> None:
+        who = current_principal() if ev.who is None else None
+        if who is not None:
+            ev = dataclasses.replace(ev, who=who.to_dict())
         self.events.append(ev)
         rec = self._recorder
-        if rec is not None and ev.kind not in ("gain", "sim"):  # gain changes are logged with their values
-            rec.log_text(f"[{ev.kind}] {ev.source}: {ev.text}", level="WARN" if ev.kind == "fault" else "INFO")
+        by = f" [{who.label}]" if who is not None else ""
+        if rec is not None and (ev.kind not in ("gain", "sim") or by):  # gain values are logged by log_gain_changes; who changed them here
+            rec.log_text(f"[{ev.kind}] {ev.source}{by}: {ev.text}", level="WARN" if ev.kind == "fault" else "INFO")
         for fn in list(self._subscribers):
             try:
                 fn(ev)

@@ -23,6 +23,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recordings", default="recordings", metavar="DIR", help="directory of the trial .rrd files (default ./recordings)")
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz, 200-2000 (default 1000)")
     p.add_argument("--no-record", action="store_true", help="start with recording off")
+    p.add_argument("--auth-file", default=None, metavar="PATH", help="TOML file with [tokens] operator = \"...\" (and observer = \"...\"); default: new tokens, printed once in the view URL")
+    p.add_argument("--no-auth", action="store_true", help="no tokens (loopback only): every local program and web page you visit may then move the leg")
+    p.add_argument("--insecure", action="store_true", help="allow --host beyond loopback without TLS (tokens travel in clear)")
+    p.add_argument("--tls-cert", default=None, metavar="PEM", help="serve the API and the view over TLS with this certificate (with --tls-key)")
+    p.add_argument("--tls-key", default=None, metavar="PEM", help="private key of --tls-cert")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL", help="another origin (scheme://host[:port]) that may use the console, e.g. a reverse proxy's; opens CORS to it (repeatable)")
     p.add_argument("--heartbeat-timeout", type=float, default=0.5, help="engine goes safe after this many seconds without the console (default 0.5)")
 
 
@@ -44,8 +50,12 @@ def run(args: argparse.Namespace) -> int:
 
     from backend.params import ParameterError
 
+    from backend.telemetry import CommandError
+
     from .api import create_app
+    from .preflight import PreflightError, check_all
     from .runtime import Runtime
+    from .security import Role, Security, SecurityError, ViserGateError
     from .view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this
@@ -57,6 +67,21 @@ def run(args: argparse.Namespace) -> int:
                 return 2
             plant_kwargs[key] = value
     plant_kwargs.update(parse_plant_args(args.plant_arg))
+    try:
+        sec = Security.create(
+            host=args.host,
+            ports=(args.api_port,),
+            auth_file=args.auth_file,
+            no_auth=args.no_auth,
+            insecure=args.insecure,
+            tls_cert=args.tls_cert,
+            tls_key=args.tls_key,
+            allow_origins=tuple(args.allow_origin),
+        )
+        check_all(args, plant_kwargs)
+    except (SecurityError, PreflightError) as exc:
+        print(f"mipexo serve: {exc}", file=sys.stderr)
+        return 2
     try:
         rt = Runtime(
             plant=args.plant,
@@ -71,19 +96,36 @@ def run(args: argparse.Namespace) -> int:
     except ParameterError as exc:
         print(f"mipexo serve: {exc}", file=sys.stderr)
         return 2
-    rt.start()
+    try:
+        rt.start()
+    except CommandError as exc:
+        print(f"mipexo serve: the engine process did not start ({exc}); check --plant and its arguments", file=sys.stderr)
+        return 2
     view = None
     try:
-        view = ConsoleView(rt, host=args.host, port=args.viser_port).start()
-        app = create_app(rt)
-        config = uvicorn.Config(app, host=args.host, port=args.api_port, log_level="warning", lifespan="on")
+        try:
+            view = ConsoleView(rt, host=args.host, port=args.viser_port, security=sec).start()
+        except ViserGateError as exc:
+            print(f"mipexo serve: {exc}", file=sys.stderr)
+            return 2
+        app = create_app(rt, security=sec)
+        tls = {"ssl_certfile": args.tls_cert, "ssl_keyfile": args.tls_key} if args.tls_cert else {}
+        config = uvicorn.Config(app, host=args.host, port=args.api_port, log_level="warning", lifespan="on", **tls)
         server = uvicorn.Server(config)
         info = rt.engine_info
+        api = f"{sec.scheme}://{args.host}:{args.api_port}"
+        ws = "wss" if args.tls_cert else "ws"
         print("mipexo console", flush=True)
-        print(f"  view (viser):   {view.url}", flush=True)
-        print(f"  API:            http://{args.host}:{args.api_port}/api/status", flush=True)
-        print(f"  API docs:       http://{args.host}:{args.api_port}/docs", flush=True)
-        print(f"  telemetry (WS): ws://{args.host}:{args.api_port}/api/telemetry", flush=True)
+        print(f"  view (viser):   {sec.url(view.url + '/')}", flush=True)
+        if sec.tokens is not None and sec.tokens.observer:
+            print(f"  observer view:  {sec.url(view.url + '/', Role.OBSERVER)}   (view, telemetry, recordings, E-stop)", flush=True)
+        print(f"  API:            {api}/api/status   (Authorization: Bearer TOKEN, the token= of the URLs above)", flush=True)
+        print(f"  API docs:       {sec.url(api + '/docs')}", flush=True)
+        print(f"  telemetry (WS): {ws}://{args.host}:{args.api_port}/api/telemetry", flush=True)
+        if sec.tokens is None:
+            print("  AUTHENTICATION OFF (--no-auth): any program on this machine, and any web page it opens that passes the Origin check, can start trials, change gains and reset the e-stop.", flush=True)
+        elif sec.tokens.source != "generated":
+            print(f"  tokens:         from {sec.tokens.source}", flush=True)
         print(f"  recordings:     {rt.recordings.resolve()}", flush=True)
         print(f"  engine:         pid {info.get('pid')}, {args.rate:g} Hz, {info.get('rt')} ({info.get('rt_detail')}), plant {args.plant}" + (f" ({args.preset})" if args.plant == "sim" else "") + f", {rt.leg} leg", flush=True)
         print(f"  shared memory:  {rt.ring.name} {rt.status_block.name}", flush=True)

@@ -32,6 +32,7 @@ from backend.gains import Gains
 from backend.params import ParameterError, spec
 
 from .runtime import CONTROLLERS, LEGS, PILOTS, Conflict, Event, Runtime
+from .security import Security, ViserGate
 
 __all__ = ["ConsoleView"]
 
@@ -95,10 +96,14 @@ class ConsoleView:
         port: viser port.
         fps: scene update rate (Hz); the plots update at ~5 Hz, the status at ~4 Hz.
         window: seconds shown in the plots.
+        security: tokens, allowlists and control lease shared with the API (console.security);
+            default: new random tokens (a browser cannot connect without them: closed until configured).
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, security: Security | None = None) -> None:
         self.rt = runtime
+        self.security = security if security is not None else Security.create(host=host)
+        self.gate = ViserGate(self.security, on_refused=self._on_refused)
         self.host, self.port = host, port
         self.fps = fps
         self.window = window
@@ -122,10 +127,12 @@ class ConsoleView:
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> "ConsoleView":
-        self.server = viser.ViserServer(host=self.host, port=self.port, label="mipexo", verbose=False)
+        self.server = self.gate.build(lambda: viser.ViserServer(host=self.host, port=self.port, label="mipexo", verbose=False))
         self.port = self.server.get_port()
         self._build_scene()
         self._build_gui()
+        self.gate.observer_may(self.estop_btn)
+        self.gate.lease_free(self.take_btn)
         self._show_leg(self.rt.active_leg)
         self.rt.subscribe(self._on_event)
         self._thread = threading.Thread(target=self._loop, name="mipexo-view", daemon=True)
@@ -142,7 +149,8 @@ class ConsoleView:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        """The view's address, without the token (``security.url(view.url)`` adds it)."""
+        return f"{self.security.scheme}://{self.host}:{self.port}"
 
     # -- scene -----------------------------------------------------------------
     def _build_scene(self) -> None:
@@ -239,6 +247,7 @@ class ConsoleView:
             self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
             self.note = gui.add_text("Note", initial_value="")
             self.mark_btn = gui.add_button("Mark event")
+            self.take_btn = gui.add_button("Take control", hint="one operator holds control at a time; taking it over is logged and shown to everyone")
         with gui.add_folder("Gains"):
             for name, md in spec(Gains):
                 if md.get("live"):
@@ -261,6 +270,7 @@ class ConsoleView:
         self.reset_btn.on_click(lambda e: self._guard(lambda: rt.reset_fault(source=self._who(e))))
         self.record.on_update(self._on_record)
         self.mark_btn.on_click(lambda e: self._guard(lambda: rt.mark(self.note.value, source=self._who(e))))
+        self.take_btn.on_click(lambda e: self._guard(lambda: self.security.lease.take(self.gate.act(e.client_id))))
 
     def _build_two_link_gui(self) -> None:
         """The two-link folder (walking-speed slider, gait readout) and per-joint plots, from console.two_link_view."""
@@ -275,6 +285,7 @@ class ConsoleView:
         def _(event) -> None:
             if event.client is None:  # set by the view itself (a change from elsewhere)
                 return
+            self._who(event)
             v = round(float(sl.value), 6)
             if rt.sim.current.speed == v:
                 return
@@ -323,6 +334,7 @@ class ConsoleView:
         def _(event, name=name, store=store, sl=sl) -> None:
             if event.client is None:  # set by the view itself (a change from elsewhere)
                 return
+            self._who(event)
             v = float(sl.value)
             if getattr(store.current, name) == v:
                 return
@@ -332,9 +344,16 @@ class ConsoleView:
                 self._say(f"**rejected:** {exc}")
                 sl.value = float(getattr(store.current, name))
 
-    @staticmethod
-    def _who(event) -> str:
+    def _who(self, event) -> str:
+        """The source name of a GUI event; also sets its principal (role, address) for the events it causes."""
+        self.gate.act(None if event is None else event.client_id)
         return "viser" if event is None or event.client is None else f"viser:{event.client_id}"
+
+    def _on_refused(self, client_id: int, who, label: str, reason: str) -> None:
+        """The gate refused a GUI change: tell that client, next to nothing else (viser's event loop)."""
+        client = self.server.get_clients().get(client_id) if self.server is not None else None
+        if client is not None:
+            client.add_notification("refused", f"{label}: {reason}", auto_close_seconds=8.0, color="red")
 
     def _guard(self, fn) -> None:
         try:
@@ -458,8 +477,13 @@ class ConsoleView:
         self.angle_plot.data = (t, nan(h["theta_h"]), nan(h["theta"]), nan(h["theta_hat"]))
         self.torque_plot.data = (t, nan(h["tau_h"]), nan(h["tau_hat_h"]), nan(h["tau_c"]))
 
+    @staticmethod
+    def _control_text(c: dict | None) -> str:
+        h = (c or {}).get("holder")
+        return "free (the first operator action takes it)" if not h else f"{h['role']}@{h['address']} ({h['client']})"
+
     def _status(self) -> None:
-        st = self.rt.status()
+        st = {**self.rt.status(), "control": self.security.lease.status()}
         loop = st["loop"]
         fault = st["fault"]
         trial = st["trial"]
@@ -468,6 +492,7 @@ class ConsoleView:
             f"**loop** {loop['rate_hz']:.1f} Hz of {loop['rate_set_hz']:.0f} · p99 error {loop['p99_us']:.0f} µs · overruns {loop['overruns']} · {loop['realtime'] or '?'}",
             f"**fault** {'🔴 ' + fault.upper() + ' (latched)' if fault else '🟢 none'} · **controller** {st['controller'].upper()} · **leg** {st.get('leg', '1dof')}",
             f"**trial** {trial['id'] + ' · ' + format(st['trial_time'], '.1f') + ' s' if trial else '—'}",
+            f"**control** {self._control_text(st.get('control'))}",
             f"**recording** {rec['id'] + '.rrd · ' + str(rec['ticks_kept']) + ' ticks, ' + str(rec['ticks_lost']) + ' lost' if rec else ('armed' if st['record'] else 'off')}",
         ]
         if not st["engine_alive"]:

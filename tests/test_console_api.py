@@ -14,6 +14,14 @@ from fastapi.testclient import TestClient
 
 from console.api import create_app, get_runtime
 from console.runtime import Runtime
+from console.security import Security
+
+BASE = "http://127.0.0.1:8000"
+
+
+def _authed(app, sec: Security) -> TestClient:
+    """A TestClient on the console's own Host with the operator's Bearer token."""
+    return TestClient(app, base_url=BASE, headers=sec.bearer())
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +33,8 @@ def rt(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def client(rt):
-    with TestClient(create_app(rt)) as c:
+    sec = Security.create(ports=(8000,))
+    with _authed(create_app(rt, security=sec), sec) as c:
         yield c
 
 
@@ -177,7 +186,7 @@ def test_websocket_telemetry(client):
     _ensure_idle(client)
     number = client.post("/api/trials", json={"controller": "mip"}).json()["number"]
     try:
-        with client.websocket_connect("/api/telemetry?rate=50") as ws:
+        with client.websocket_connect("ws://127.0.0.1:8000/api/telemetry?rate=50") as ws:
             hello = json.loads(ws.receive_text())
             assert hello["type"] == "hello"
             samples = []
@@ -209,9 +218,10 @@ def test_dependency_override():
     class Fake:
         gains = type("G", (), {"current": type("C", (), {"to_dict": staticmethod(lambda: {"k_s": 1.0})})()})()
 
-    app = create_app()
+    sec = Security.create(ports=(8000,))
+    app = create_app(security=sec)
     app.dependency_overrides[get_runtime] = lambda: Fake()
-    with TestClient(app) as c:
+    with _authed(app, sec) as c:
         assert c.get("/api/gains").json() == {"k_s": 1.0}
 
 
@@ -225,7 +235,7 @@ def test_view_follows_the_trial_without_errors(rt, client):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    view = ConsoleView(rt, port=port).start()
+    view = ConsoleView(rt, port=port, security=client.app.state.security).start()
     try:
         client.post("/api/trials", json={"controller": "mip"})
         time.sleep(1.0)

@@ -30,6 +30,10 @@ ARGS = [
 ]
 
 
+HTTP = httpx.Client()
+"""The API client of the tests: the console fixture gives it the operator's Bearer token."""
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -45,11 +49,14 @@ def console(tmp_path_factory):
         pytest.skip(msg)
     from console.api import ApiServerThread, create_app
     from console.runtime import Runtime
+    from console.security import Security
     from console.view import ConsoleView
 
+    sec = Security.create()
+    HTTP.headers.update(sec.bearer())
     rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()
-    view = ConsoleView(rt, port=_free_port()).start()
-    api = ApiServerThread(create_app(rt), port=_free_port()).start()
+    view = ConsoleView(rt, port=_free_port(), security=sec).start()
+    api = ApiServerThread(create_app(rt, security=sec), port=_free_port()).start()
     yield rt, view, api
     api.stop()
     view.close()
@@ -67,7 +74,7 @@ def page(console):
             profile, executable_path=CHROMIUM, args=ARGS, headless=True  # profile = a fresh --user-data-dir
         )
         pg = ctx.new_page()
-        pg.goto(view.url)
+        pg.goto(view.security.url(view.url + "/"))  # the URL `mipexo serve` prints: ?token= once, then the cookie
         pg.get_by_text("k_s (N·m/rad)").first.wait_for(timeout=60_000)
         yield pg
         ctx.close()
@@ -91,7 +98,7 @@ def test_page_shows_sliders_and_buttons(page):
 
 def test_moving_ks_slider_changes_api_gains(page, console):
     rt, _, api = console
-    before = httpx.get(api.url + "/api/gains").json()["k_s"]
+    before = HTTP.get(api.url + "/api/gains").json()["k_s"]
     thumb = _slider(page, "k_s (N·m/rad)")
     assert thumb.get_attribute("aria-valuenow") == f"{before:g}"
     thumb.focus()
@@ -100,20 +107,20 @@ def test_moving_ks_slider_changes_api_gains(page, console):
     deadline = time.time() + 10
     got = before
     while time.time() < deadline:
-        got = httpx.get(api.url + "/api/gains").json()["k_s"]
+        got = HTTP.get(api.url + "/api/gains").json()["k_s"]
         if got != before:
             break
         time.sleep(0.05)
     assert got > before
     # the change is logged with its source, and the engine has it
-    ev = [e for e in httpx.get(api.url + "/api/events").json() if e["kind"] == "gain"][-1]
+    ev = [e for e in HTTP.get(api.url + "/api/events").json() if e["kind"] == "gain"][-1]
     assert ev["source"] == "slider" and "k_s" in ev["text"]
     deadline = time.time() + 5
     while time.time() < deadline and rt.engine_status()["k_s"] != got:
         time.sleep(0.05)
     assert rt.engine_status()["k_s"] == got
     # an API change moves the slider in the page (one store, every client agrees)
-    httpx.put(api.url + "/api/gains", json={"k_s": 250.0}).raise_for_status()
+    HTTP.put(api.url + "/api/gains", json={"k_s": 250.0}).raise_for_status()
     page.wait_for_function(
         "sid => document.querySelector(`[id='${sid}'] [role=slider]`).getAttribute('aria-valuenow') === '250'",
         arg=page.locator("label", has_text="k_s (N·m/rad)").first.get_attribute("for"),
@@ -123,40 +130,40 @@ def test_moving_ks_slider_changes_api_gains(page, console):
 
 def test_estop_button_latches_fault(page, console):
     _, _, api = console
-    assert httpx.get(api.url + "/api/status").json()["fault"] is None
-    r = httpx.post(api.url + "/api/trials", json={"controller": "mip"})
+    assert HTTP.get(api.url + "/api/status").json()["fault"] is None
+    r = HTTP.post(api.url + "/api/trials", json={"controller": "mip"})
     assert r.status_code == 201, r.text
     try:
         page.get_by_role("button", name="E-stop", exact=True).click()
         deadline = time.time() + 10
         fault = None
         while time.time() < deadline:
-            fault = httpx.get(api.url + "/api/status").json()["fault"]
+            fault = HTTP.get(api.url + "/api/status").json()["fault"]
             if fault:
                 break
             time.sleep(0.05)
         assert fault == "estop"
         time.sleep(0.3)
-        assert httpx.get(api.url + "/api/status").json()["fault"] == "estop"  # latched
+        assert HTTP.get(api.url + "/api/status").json()["fault"] == "estop"  # latched
         try:
             page.get_by_text("ESTOP (latched)").first.wait_for(timeout=10_000)  # shown in the page
         except Exception:
             print(page.locator("body").inner_text()[:1500])
             raise
     finally:
-        httpx.post(api.url + "/api/trials/current/stop")
+        HTTP.post(api.url + "/api/trials/current/stop")
     page.get_by_role("button", name="Reset e-stop", exact=True).click()
     deadline = time.time() + 10
-    while time.time() < deadline and httpx.get(api.url + "/api/status").json()["fault"] is not None:
+    while time.time() < deadline and HTTP.get(api.url + "/api/status").json()["fault"] is not None:
         time.sleep(0.05)
-    assert httpx.get(api.url + "/api/status").json()["fault"] is None
+    assert HTTP.get(api.url + "/api/status").json()["fault"] is None
 
 
 def test_two_link_trial_shows_walking_controls_and_speed_slider_moves_the_pilot(page, console):
     """A two-link trial swaps in the two-link leg: walking folder, gait readout, per-joint plots;
     the walking-speed slider changes ``GET /api/sim`` and the pilot's speed in the engine."""
     rt, _, api = console
-    r = httpx.post(api.url + "/api/trials", json={"leg": "two-link", "controller": "mip", "speed": 1.0})
+    r = HTTP.post(api.url + "/api/trials", json={"leg": "two-link", "controller": "mip", "speed": 1.0})
     assert r.status_code == 201, r.text
     try:
         page.get_by_text("walking speed (m/s)").first.wait_for(timeout=20_000)
@@ -169,17 +176,17 @@ def test_two_link_trial_shows_walking_controls_and_speed_slider_moves_the_pilot(
         deadline = time.time() + 10
         got = 1.0
         while time.time() < deadline:
-            got = httpx.get(api.url + "/api/sim").json()["speed"]
+            got = HTTP.get(api.url + "/api/sim").json()["speed"]
             if got != 1.0:
                 break
             time.sleep(0.05)
         assert got == pytest.approx(0.9)
-        ev = [e for e in httpx.get(api.url + "/api/events").json() if e["kind"] == "sim"][-1]
+        ev = [e for e in HTTP.get(api.url + "/api/events").json() if e["kind"] == "sim"][-1]
         assert ev["source"] == "slider" and "speed" in ev["text"]
         deadline = time.time() + 5
         while time.time() < deadline and rt.history.last(1)["speed"][0] != got:
             time.sleep(0.05)
         assert rt.history.last(1)["speed"][0] == pytest.approx(got)  # the engine's pilot walks at it
     finally:
-        httpx.post(api.url + "/api/trials/current/stop")
-        httpx.put(api.url + "/api/sim", json={"speed": 1.0})
+        HTTP.post(api.url + "/api/trials/current/stop")
+        HTTP.put(api.url + "/api/sim", json={"speed": 1.0})

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from console.security import Security
 from console.api import JOINT_KEYS, SAMPLE_KEYS, create_app, sample_json
 from console.recorder import read_scalars
 from console.runtime import Runtime
@@ -55,7 +56,8 @@ def walk(tmp_path_factory):
 
     out: dict = {}
     with Runtime(recordings=tmp_path_factory.mktemp("recordings"), leg="two-link") as rt:
-        with TestClient(create_app(rt)) as client:
+        sec = Security.create(ports=(8000,))
+        with TestClient(create_app(rt, security=sec), base_url="http://127.0.0.1:8000", headers=sec.bearer()) as client:
             out["status_idle"] = client.get("/api/status").json()
             out["bad"] = {
                 "sine pilot": client.post("/api/trials", json={"leg": "two-link", "pilot": "sine"}),
@@ -63,14 +65,14 @@ def walk(tmp_path_factory):
                 "leg three": client.post("/api/trials", json={"leg": "three-link"}),
                 "sim speed 0.1": client.put("/api/sim", json={"speed": 0.1}),
             }
-            view = ConsoleView(rt, port=_free_port()).start()
+            view = ConsoleView(rt, port=_free_port(), security=sec).start()
             try:
                 out["shown_before"] = view.shown_leg
                 r = client.post("/api/trials", json={"controller": "mip", "speed": FAST})
                 out["start"] = r
                 number = r.json().get("number")
                 samples = []
-                with client.websocket_connect("/api/telemetry?rate=50") as ws:
+                with client.websocket_connect("ws://127.0.0.1:8000/api/telemetry?rate=50") as ws:
                     out["hello"] = json.loads(ws.receive_text())
                     t0 = time.time()
                     while len(samples) < 10 and time.time() - t0 < 5:
