@@ -85,7 +85,6 @@ ROUTE_RULES: tuple[Rule, ...] = (
     Rule("POST", "/api/control/take", Need.OPERATOR),
     Rule("POST", "/api/control/release", Need.OPERATOR),
     Rule("GET", "/api/*", Need.OBSERVER),
-    Rule("HEAD", "/api/*", Need.OBSERVER),
     Rule("*", "/api/*", Need.CONTROL),
 )
 """First match wins.  Read top to bottom: the docs are public, the E-stop needs
@@ -95,7 +94,9 @@ any token, taking control needs an operator, every other write needs the lease."
 def need_for(method: str, path: str, rules: tuple[Rule, ...] = ROUTE_RULES) -> Need:
     """What ``method path`` needs (``method`` "WS" for a WebSocket); fail closed when no rule matches."""
     method = method.upper()
+    if method == "HEAD":  # a HEAD is a GET without the body
+        method = "GET"
     for r in rules:
         if (r.method == "*" and method != "WS" or r.method == method) and fnmatch.fnmatchcase(path, r.path):
             return r.need
-    return Need.OBSERVER if method in ("GET", "HEAD", "OPTIONS") else Need.CONTROL
+    return Need.OBSERVER if method in ("GET", "OPTIONS") else Need.CONTROL
