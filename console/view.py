@@ -399,6 +399,12 @@ class ConsoleView:
             self.leg.value = self.rt.active_leg if self.rt.plant == "sim" else "1dof"
         elif ev.kind == "record":
             self.record.value = self.rt.record
+        elif ev.kind == "control" and self.server is not None:  # a change of control is shown to everyone
+            for client in self.server.get_clients().values():
+                try:
+                    client.add_notification("control", ev.text, auto_close_seconds=10.0)
+                except Exception:
+                    pass
         self._events_dirty = True
 
     # -- update loop -----------------------------------------------------------
@@ -480,7 +486,7 @@ class ConsoleView:
     @staticmethod
     def _control_text(c: dict | None) -> str:
         h = (c or {}).get("holder")
-        return "free (the first operator action takes it)" if not h else f"{h['role']}@{h['address']} ({h['client']})"
+        return "free (the first operator action takes it)" if not h else f"{h['role']} {h['client']} ({h['agent']})"
 
     def _status(self) -> None:
         st = {**self.rt.status(), "control": self.security.lease.status()}
