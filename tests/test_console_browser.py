@@ -47,10 +47,10 @@ def console(tmp_path_factory):
         if os.environ.get("CI"):  # in CI the browser test must run, not skip
             pytest.fail(msg)
         pytest.skip(msg)
-    from console.api import ApiServerThread, create_app
-    from console.runtime import Runtime
+    from console.web.api import ApiServerThread, create_app
+    from console.live.runtime import Runtime
     from console.security import Security
-    from console.view import ConsoleView
+    from console.web.view import ConsoleView
 
     sec = Security.create()
     HTTP.headers.update(sec.bearer())

@@ -15,8 +15,8 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from console.api import create_app
-from console.runtime import Runtime
+from console.web.api import create_app
+from console.live.runtime import Runtime
 from console.security import (
     ROUTE_RULES,
     AuthFileError,

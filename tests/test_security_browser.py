@@ -65,10 +65,10 @@ def console(tmp_path_factory):
         if os.environ.get("CI"):
             pytest.fail(msg)
         pytest.skip(msg)
-    from console.api import ApiServerThread, create_app
-    from console.runtime import Runtime
+    from console.web.api import ApiServerThread, create_app
+    from console.live.runtime import Runtime
     from console.security import Security
-    from console.view import ConsoleView
+    from console.web.view import ConsoleView
 
     sec = Security.create()
     rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()

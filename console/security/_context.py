@@ -1,6 +1,6 @@
 """The principal of the request or GUI callback being served (a context variable).
 
-The middleware and the viser gate set it; :meth:`console.runtime.Runtime` reads
+The middleware and the viser gate set it; :class:`console.live.events.EventLog` reads
 it when it records an event, so every state change carries who made it without
 each call passing it along.  FastAPI copies the context into the thread pool
 that runs plain ``def`` endpoints.

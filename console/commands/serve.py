@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz, 200-2000 (default 1000)")
     p.add_argument("--no-record", action="store_true", help="start with recording off")
     p.add_argument("--auth-file", default=None, metavar="PATH", help="TOML file with [tokens] operator = \"...\" (and observer = \"...\"); default: new tokens, printed once in the view URL")
-    p.add_argument("--no-auth", action="store_true", help="no tokens (loopback only): every local program and web page you visit may then move the leg")
+    p.add_argument("--no-auth", action="store_true", help="no tokens (loopback only): every local program, and every web page that passes the Origin check, may then move the leg")
     p.add_argument("--insecure", action="store_true", help="allow --host beyond loopback without TLS (tokens travel in clear)")
     p.add_argument("--tls-cert", default=None, metavar="PEM", help="serve the API and the view over TLS with this certificate (with --tls-key)")
     p.add_argument("--tls-key", default=None, metavar="PEM", help="private key of --tls-cert")
@@ -51,12 +51,11 @@ def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
 
     from backend.telemetry import CommandError
-
-    from .api import create_app
-    from .preflight import PreflightError, check_all
-    from .runtime import Runtime
-    from .security import Role, Security, SecurityError, ViserGateError
-    from .view import ConsoleView
+    from console.commands.preflight import PreflightError, check_all
+    from console.live.runtime import Runtime
+    from console.security import Role, Security, SecurityError, ViserGateError
+    from console.web.api import create_app
+    from console.web.view import ConsoleView
 
     plant_kwargs = dict(getattr(args, "plant_kwargs", None) or {})  # a plant helper may fill this
     for flag, key in (("can_interface", "interface"), ("can_channel", "channel"), ("can_bitrate", "bitrate")):
@@ -67,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                 return 2
             plant_kwargs[key] = value
     plant_kwargs.update(parse_plant_args(args.plant_arg))
-    try:
+    try:  # every check before any URL is printed
         sec = Security.create(
             host=args.host,
             ports=(args.api_port,),
@@ -114,16 +113,15 @@ def run(args: argparse.Namespace) -> int:
         server = uvicorn.Server(config)
         info = rt.engine_info
         api = f"{sec.scheme}://{args.host}:{args.api_port}"
-        ws = "wss" if args.tls_cert else "ws"
         print("mipexo console", flush=True)
         print(f"  view (viser):   {sec.url(view.url + '/')}", flush=True)
         if sec.tokens is not None and sec.tokens.observer:
             print(f"  observer view:  {sec.url(view.url + '/', Role.OBSERVER)}   (view, telemetry, recordings, E-stop)", flush=True)
-        print(f"  API:            {api}/api/status   (Authorization: Bearer TOKEN, the token= of the URLs above)", flush=True)
+        print(f"  API:            {api}/api/status   (Authorization: Bearer TOKEN, the token= of the view URL)", flush=True)
         print(f"  API docs:       {sec.url(api + '/docs')}", flush=True)
-        print(f"  telemetry (WS): {ws}://{args.host}:{args.api_port}/api/telemetry", flush=True)
+        print(f"  telemetry (WS): {'wss' if args.tls_cert else 'ws'}://{args.host}:{args.api_port}/api/telemetry", flush=True)
         if sec.tokens is None:
-            print("  AUTHENTICATION OFF (--no-auth): any program on this machine, and any web page it opens that passes the Origin check, can start trials, change gains and reset the e-stop.", flush=True)
+            print("  AUTHENTICATION OFF (--no-auth): every program on this machine, and every web page that passes the Origin check, can start trials, change gains and reset the e-stop.", flush=True)
         elif sec.tokens.source != "generated":
             print(f"  tokens:         from {sec.tokens.source}", flush=True)
         print(f"  recordings:     {rt.recordings.resolve()}", flush=True)
