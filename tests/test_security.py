@@ -385,3 +385,48 @@ def test_serve_refuses_a_port_in_use():
         port = s.getsockname()[1]
         r = subprocess.run([sys.executable, "-m", "console", "serve", "--api-port", str(port)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.strip() == f"mipexo serve: --api-port {port}: port {port} on 127.0.0.1 is in use (another console? choose another --api-port)"
+
+
+def test_tls_serves_the_api_and_the_view(rt, tmp_path):
+    """--tls-cert/--tls-key: the API (uvicorn) and the view (viser's websockets server) speak TLS only."""
+    import socket
+    import ssl
+
+    import httpx
+    import websockets.sync.client as wsc
+
+    from console.web.api import ApiServerThread
+    from console.web.view import ConsoleView
+
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1", "-keyout", str(key), "-out", str(cert)],
+        check=True,
+        capture_output=True,
+    )
+
+    def free() -> int:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    s = Security.create(tls_cert=str(cert), tls_key=str(key))
+    view = ConsoleView(rt, port=free(), security=s).start()
+    api = ApiServerThread(create_app(rt, security=s), port=free()).start()
+    try:
+        assert view.url.startswith("https://") and api.url.startswith("https://")
+        with httpx.Client(verify=str(cert)) as c:
+            assert c.get(api.url + "/api/status", headers=s.bearer(Role.OBSERVER)).status_code == 200
+            r = c.get(s.url(view.url + "/"), follow_redirects=False)
+            assert r.status_code == 303 and "Secure" in r.headers["set-cookie"]
+            assert c.get(view.url + "/", headers={"Cookie": f"{s.cookie_name}={s.tokens.operator}"}).status_code == 200
+        with pytest.raises(httpx.HTTPError):
+            httpx.get(f"http://127.0.0.1:{view.port}/", timeout=3)  # no plain HTTP beside it
+        ctx = ssl.create_default_context(cafile=str(cert))
+        import viser
+
+        with wsc.connect(f"wss://127.0.0.1:{view.port}", ssl=ctx, subprotocols=[f"viser-v{viser.__version__}"], additional_headers={"Cookie": f"{s.cookie_name}={s.tokens.operator}"}, open_timeout=5) as ws:
+            assert ws.recv(timeout=5)  # viser's first message
+    finally:
+        api.stop()
+        view.close()

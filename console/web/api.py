@@ -128,8 +128,11 @@ class ApiServerThread:
         import uvicorn
 
         self.host, self.port = host, port
-        app.state.security.add_port(port)
-        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on"))
+        sec = app.state.security
+        sec.add_port(port)
+        tls = {"ssl_certfile": sec.tls_cert, "ssl_keyfile": sec.tls_key} if sec.tls_cert else {}
+        self.scheme = sec.scheme
+        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on", **tls))
         self.thread = threading.Thread(target=self.server.run, name="mipexo-api", daemon=True)
 
     def start(self, timeout: float = 10.0) -> "ApiServerThread":
@@ -143,7 +146,7 @@ class ApiServerThread:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        return f"{self.scheme}://{self.host}:{self.port}"
 
     def stop(self) -> None:
         self.server.should_exit = True
