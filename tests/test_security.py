@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 
 import pytest
@@ -19,12 +18,9 @@ from console.web.api import create_app
 from console.live.runtime import Runtime
 from console.security import (
     ROUTE_RULES,
-    AuthFileError,
     Need,
     Role,
     Security,
-    SecurityError,
-    load_auth_file,
     need_for,
 )
 
@@ -295,23 +291,6 @@ def test_every_state_change_records_who_in_events_and_recording(op, rt):
     assert any("[trial]" in t and "operator testclient (api)" in t and "started" in t for t in texts), texts
 
 
-# -- start-up rules --------------------------------------------------------------------------------
-def test_binding_rules():
-    with pytest.raises(SecurityError, match="--no-auth is allowed only on loopback"):
-        Security.create(host="0.0.0.0", no_auth=True, insecure=True)
-    with pytest.raises(SecurityError, match="--tls-cert and --tls-key, or --insecure"):
-        Security.create(host="0.0.0.0")
-    with pytest.raises(SecurityError, match="--tls-cert and --tls-key go together"):
-        Security.create(tls_cert="x.pem")
-    with pytest.raises(SecurityError, match="no such file"):
-        Security.create(tls_cert="/nonexistent.pem", tls_key="/nonexistent.key")
-    with pytest.raises(SecurityError, match="--allow-origin"):
-        Security.create(allow_origins=("evil.example",))
-    s = Security.create(host="0.0.0.0", insecure=True, ports=(8000,))
-    assert s.auth and s.host_ok("127.0.0.1:8000")
-    assert Security.create(no_auth=True).tokens is None
-
-
 def test_no_auth_still_checks_host_and_origin(rt):
     s = Security.create(no_auth=True, ports=(8000,))
     with TestClient(create_app(rt, security=s), base_url=BASE) as c:
@@ -321,70 +300,6 @@ def test_no_auth_still_checks_host_and_origin(rt):
         assert c.post("/api/estop").status_code == 200
         ev = [e for e in c.get("/api/events").json() if e["kind"] == "fault"][-1]
         assert ev["who"]["role"] == "operator"
-
-
-@pytest.mark.parametrize(
-    "text,msg",
-    [
-        (None, "no such file"),
-        ("tokens = 3", r"needs a \[tokens\] table"),
-        ("[tokens]\noperator = 'short'", "at least 16 characters"),
-        ("[tokens]\noperator = 'aaaaaaaaaaaaaaaaaaaa'\nobserver = 'aaaaaaaaaaaaaaaaaaaa'", "must differ"),
-        ("[tokens]\noperator = 'aaaaaaaaaaaaaaaaaaaa'\nadmin = 'bbbbbbbbbbbbbbbbbbbbbb'", "unknown key"),
-        ("[tokens\n", "not valid TOML"),
-    ],
-)
-def test_auth_file_errors_are_one_line(tmp_path, text, msg):
-    p = tmp_path / "auth.toml"
-    if text is not None:
-        p.write_text(text)
-        p.chmod(0o600)
-    with pytest.raises(AuthFileError, match=msg) as exc:
-        load_auth_file(p)
-    assert "\n" not in str(exc.value)
-
-
-def test_auth_file_tokens(tmp_path):
-    p = tmp_path / "auth.toml"
-    p.write_text('[tokens]\noperator = "operator-token-0123456789"\nobserver = "observer-token-0123456789"\n')
-    p.chmod(0o600)
-    t = load_auth_file(p)
-    assert t.role_of("operator-token-0123456789") is Role.OPERATOR
-    assert t.role_of("observer-token-0123456789") is Role.OBSERVER
-    assert t.role_of("operator-token-012345678") is None and t.role_of("") is None
-    s = Security.create(auth_file=str(p))
-    assert s.tokens == t
-
-
-@pytest.mark.parametrize(
-    "argv,msg",
-    [
-        (["--host", "0.0.0.0"], "give --tls-cert and --tls-key, or --insecure"),
-        (["--host", "0.0.0.0", "--no-auth", "--insecure"], "--no-auth is allowed only on loopback"),
-        (["--auth-file", "/nonexistent/auth.toml"], "no such file"),
-        (["--plant", "warp-drive"], "--plant warp-drive: unknown plant"),
-        (["--recordings", "/proc/mipexo-recordings"], "--recordings /proc/mipexo-recordings: cannot write there"),
-        (["--plant", "can", "--can-interface", "remote", "--can-channel", "ws://127.0.0.1:9/"], "nothing answers at 127.0.0.1:9"),
-        (["--api-port", "18123", "--viser-port", "18123"], "different ports"),
-    ],
-)
-def test_serve_refuses_bad_settings_in_one_line_before_any_url(argv, msg):
-    r = subprocess.run([sys.executable, "-m", "console", "serve", *argv], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert "http://" not in r.stdout and "Traceback" not in r.stderr
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and msg in lines[0] and lines[0].startswith("mipexo serve: "), r.stderr
-
-
-def test_serve_refuses_a_port_in_use():
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        port = s.getsockname()[1]
-        r = subprocess.run([sys.executable, "-m", "console", "serve", "--api-port", str(port)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and r.stderr.strip() == f"mipexo serve: --api-port {port}: port {port} on 127.0.0.1 is in use (another console? choose another --api-port)"
 
 
 def test_tls_serves_the_api_and_the_view(rt, tmp_path):

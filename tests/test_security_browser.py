@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import http.server
 import os
-import shutil
 import socket
-import tempfile
 import threading
 import time
 
