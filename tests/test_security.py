@@ -104,6 +104,9 @@ def test_every_route_of_the_app_is_in_the_table(app):
         routes.update((m.upper(), path) for m in ops)
     for r in app.routes:
         inner = getattr(r, "original_router", None)
+        if type(r).__name__ == "Mount":  # the docs' static files: GET only, public (rule /static/docs/*)
+            assert need_for("GET", r.path + "/swagger-ui.css") is Need.PUBLIC
+            continue
         for rr, prefix in ([(x, "/api") for x in inner.routes] if inner is not None else [(r, "")]):
             routes.update((m, prefix + rr.path) for m in (getattr(rr, "methods", None) or {"WS"}))
     assert ("WS", "/api/telemetry") in routes and ("POST", "/api/estop/reset") in routes

@@ -32,6 +32,9 @@ from backend.params import ParameterError
 from backend.telemetry import CommandError
 from console import security as _security
 from console.live.runtime import Conflict, Runtime
+from console.web._allow import install_allow_header
+from console.web._openapi import document_responses
+from console.web.docs import install_docs
 from console.web.models import GainsUpdate, SimUpdate, model_from_params
 from console.web.routers import (
     _param_error,
@@ -88,7 +91,12 @@ def create_app(
         version="0.1.0",
         summary="Live exoskeleton engine (MIP / SAC): status, gains, trials, e-stop, recordings, telemetry.",
         lifespan=lifespan,
+        docs_url=None,  # served from local assets below (no CDN)
+        redoc_url=None,
     )
+    install_docs(app)
+    install_allow_header(app)
+    document_responses(app)
     app.state.runtime = runtime
     if runtime is not None:
         sec.bind_events(runtime.emit_event)

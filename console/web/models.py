@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any, Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, create_model, field_validator
 from pydantic_core import PydanticCustomError
 
 from backend.gains import Gains
@@ -14,6 +15,13 @@ from console.live.runtime import SimKnobs
 __all__ = ["model_from_params", "GainsUpdate", "SimUpdate", "TrialStart", "ControllerSet", "RecordSet", "MarkIn", "EstopIn"]
 
 # -- models from the parameter metadata ---------------------------------------------
+def _not_subnormal(owner: str, name: str, md: dict, v):
+    """A subnormal float (0 < |v| < 2.2e-308) is refused: no gain means that, and it slows the arithmetic."""
+    if isinstance(v, float) and v != 0.0 and abs(v) < sys.float_info.min:
+        raise ParameterError(f"{owner}.{name}", v, allowed_text(md) + " (0 or a normal float; subnormals are refused)")
+    return v
+
+
 def _schema_extra(md: dict) -> dict:
     extra: dict[str, Any] = {}
     if md.get("lo") is not None:
@@ -22,6 +30,10 @@ def _schema_extra(md: dict) -> dict:
         extra["exclusiveMaximum" if md.get("hi_open") else "maximum"] = md["hi"]
     if md.get("unit"):
         extra["x-unit"] = md["unit"]
+    lo, hi = md.get("lo"), md.get("hi")
+    if (lo is None or lo < sys.float_info.min) and (hi is None or hi > -sys.float_info.min):
+        tiny = sys.float_info.min  # the range reaches the subnormals around 0: say they are refused
+        extra["allOf"] = [{"anyOf": [{"type": "null"}, {"const": 0}, {"type": "number", "minimum": tiny}, {"type": "number", "maximum": -tiny}]}]
     return extra
 
 
@@ -46,7 +58,7 @@ def model_from_params(cls, name: str, *, live_only: bool = True) -> type[BaseMod
             return v
         md = metas[info.field_name]
         try:
-            return check_value(owner, info.field_name, md, v)
+            return _not_subnormal(owner, info.field_name, md, check_value(owner, info.field_name, md, v))
         except ParameterError as exc:
             raise PydanticCustomError(
                 "param_range",
@@ -68,12 +80,31 @@ def _sim_model():
 SimUpdate = _sim_model()
 
 
-class TrialStart(BaseModel):
-    """Start a trial.  Omitted fields keep the console's current choice."""
+_PILOT_FITS_LEG = {
+    "allOf": [
+        {
+            "if": {"properties": {"pilot": {"enum": ["sine", "multi"]}}, "required": ["pilot"]},
+            "then": {"properties": {"leg": {"enum": ["1dof", None]}}},
+        },
+        {
+            "if": {"properties": {"pilot": {"enum": ["gait"]}}, "required": ["pilot"]},
+            "then": {"properties": {"leg": {"enum": ["two-link", None]}}},
+        },
+    ]
+}
+"""The pilot fits the leg: sine / multi drive the 1-DOF leg, gait the two-link leg (422 otherwise)."""
 
-    model_config = ConfigDict(extra="forbid")
+
+class TrialStart(BaseModel):
+    """Start a trial.  Omitted fields keep the console's current choice.
+
+    A pilot that does not fit the leg is a 422; one that does not fit the
+    console's own leg or plant (``mipexo serve --leg``, ``--plant``) is a 409.
+    """
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_PILOT_FITS_LEG)
     controller: Optional[Literal["mip", "sac"]] = Field(None, description="MIP or SAC")
-    plant: Optional[str] = Field(None, description="plant registry name; must be the console's plant (e.g. 'sim')")
+    plant: Optional[str] = Field(None, min_length=1, max_length=40, description="plant registry name; must be the console's plant (e.g. 'sim')")
     pilot: Optional[Literal["sine", "multi", "gait"]] = Field(None, description="pilot trajectory (simulated plant): sine or multi for the 1-DOF leg, gait (the default) for the two-link leg")
     predictor: Optional[Literal["ilc", "paper"]] = Field(None, description="interaction predictor")
     leg: Optional[Literal["1dof", "two-link"]] = Field(None, description="which leg (default: the console's, `mipexo serve --leg`)")
@@ -85,7 +116,8 @@ class TrialStart(BaseModel):
         if v is None:
             return v
         try:
-            return check_value("SimKnobs", "speed", dict(spec(SimKnobs))["speed"], v)
+            md = dict(spec(SimKnobs))["speed"]
+            return _not_subnormal("SimKnobs", "speed", md, check_value("SimKnobs", "speed", md, v))
         except ParameterError as exc:
             raise PydanticCustomError(
                 "param_range", "{field} = {value} is not allowed: must be {allowed}", {"field": exc.field, "value": exc.value, "allowed": exc.allowed}
@@ -99,7 +131,7 @@ class ControllerSet(BaseModel):
 
 class RecordSet(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    on: bool
+    on: StrictBool = Field(description="true or false (not 0/1, not a string)")
 
 
 class MarkIn(BaseModel):

@@ -134,6 +134,11 @@ def get_gain_schema() -> dict:
 
 @trials_router.post("/trials", status_code=201, summary="Start a trial (controller, plant, pilot, leg, walking speed)")
 def post_trial(rt: RT, body: TrialStart) -> dict:
+    leg = body.leg or rt.leg
+    if body.leg is None and body.pilot is not None and (body.pilot == "gait") != (leg == "two-link"):
+        raise HTTPException(409, f"pilot {body.pilot!r} does not fit this console's {leg} leg: give leg too ('gait' walks the two-link leg, 'sine' and 'multi' drive the 1dof leg)")
+    if leg == "two-link" and rt.plant != "sim":
+        raise HTTPException(409, f"the two-link leg is simulated only; this console drives {rt.plant!r}")
     try:
         return _clean(rt.start_trial(**body.model_dump(exclude_none=True), source="api"))
     except Conflict as exc:
