@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -89,3 +90,22 @@ def test_serve_refuses_a_port_in_use():
         port = s.getsockname()[1]
         r = subprocess.run([sys.executable, "-m", "console", "serve", "--api-port", str(port)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.strip() == f"mipexo serve: --api-port {port}: port {port} on 127.0.0.1 is in use (another console? choose another --api-port)"
+
+
+def test_replay_without_a_display_says_so_and_binds_loopback(tmp_path):
+    from console.commands.replay import viewer_command
+
+    f = tmp_path / "t.rrd"
+    import rerun as rr
+
+    rec = rr.RecordingStream("mipexo-test")
+    rec.save(str(f))
+    rec.log("x", rr.Scalars([1.0]))
+    rec.flush()
+    del rec
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "console", "replay", str(f)], capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().startswith("mipexo replay: no display for the native viewer") and "--web" in r.stderr
+    cmd = viewer_command(str(f), web=False)
+    assert cmd[1:3] == ["--bind", "127.0.0.1"]

@@ -33,8 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def viewer_command(path: str, *, web: bool, bind: str = "127.0.0.1", web_port: int = 9090, grpc_port: int = 9876) -> list[str]:
     """The ``rerun`` command line for ``path``."""
     exe = shutil.which("rerun") or "rerun"
-    if not web:
-        return [exe, path]
+    if not web:  # the native viewer also runs a gRPC server (default 0.0.0.0): keep it on ``bind``
+        return [exe, "--bind", bind, path]
     return [exe, "--web-viewer", "--bind", bind, "--web-viewer-port", str(web_port), "--port", str(grpc_port), path]
 
 
@@ -67,6 +67,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if cut:
         print(f"{path} ends in an incomplete frame ({cut} bytes, the console stopped mid-write); replaying {readable}")
+    if not args.web and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print(f"mipexo replay: no display for the native viewer (DISPLAY and WAYLAND_DISPLAY are unset); use `mipexo replay {path} --web` to serve the web viewer on {args.bind}", file=sys.stderr)
+        return 2
     cmd = viewer_command(str(readable), web=args.web, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port)
     env = dict(os.environ)
     if args.web and not args.open:
