@@ -49,6 +49,10 @@ class ViewFrames:
                 self.frames += 1
         elif len(last):
             r = last[0]
+            live = rt.trial is not None
+            if live != getattr(self, "_arrow_live", None):  # the torque arrow only while a trial runs (no stale arrow)
+                self.arrow.visible = live
+                self._arrow_live = live
             th = float(r["theta"])
             tau = float(r["tau_h"]) if math.isfinite(float(r["tau_h"])) else 0.0
             arm = self._arm
@@ -73,10 +77,20 @@ class ViewFrames:
 
     def _plots(self) -> None:
         rt = self.rt
+        trial = rt.trial
+        if trial is None:  # idle: no stale plots (a new browser sees an empty plot, not the last trial frozen)
+            if not getattr(self, "_plots_clear", False):
+                empty = tuple(np.zeros(0) for _ in range(4))
+                self.angle_plot.data = empty
+                self.torque_plot.data = empty
+                self._plots_clear = True
+            return
         n = int(self.window * rt.rate)
         h = rt.history.last(n)
+        h = h[h["trial"] == trial["number"]]  # this trial's samples only: cleared at every trial start
         if len(h) < 2:
             return
+        self._plots_clear = False
         step = max(1, int(rt.rate / self.plot_rate))
         h = h[::step]
         if self.shown_leg == "two-link":
@@ -93,6 +107,7 @@ class ViewFrames:
 
     def _status(self) -> None:
         st = self.rt.status()
+        self._update_banner(st)
         loop = st["loop"]
         fault = st["fault"]
         trial = st["trial"]

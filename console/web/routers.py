@@ -79,9 +79,11 @@ safety_router = APIRouter(tags=["safety"])
 recordings_router = APIRouter(tags=["recordings"])
 
 
-@status_router.get("/status", summary="Engine, loop timing, fault, trial and recording state")
+@status_router.get("/status", summary="Engine, loop timing, fault, trial and recording state; tau_cmd: the newest commanded torque [N·m]; control: who holds it")
 def get_status(rt: RT, request: Request) -> dict:
-    return _clean({**rt.status(), "control": request.app.state.security.lease.status()})
+    last = rt.history.last(1)
+    tau_cmd = float(last["tau_cmd"][0]) if len(last) else None
+    return _clean({**rt.status(), "tau_cmd": tau_cmd, "control": request.app.state.security.lease.status()})
 
 
 @status_router.get("/events", summary="Recent events (gain changes, marks, faults, trials)")

@@ -35,6 +35,7 @@ __all__ = ["ConsoleView"]
 from console.security import Security
 
 from ._view_access import ViewAccess
+from ._view_safety import LargeChangeGuard, ViewSafety
 from ._view_frame import ViewFrames
 from ._view_style import (
     CAMERAS,
@@ -45,7 +46,7 @@ from ._view_style import (
 )
 
 
-class ConsoleView(ViewFrames, ViewAccess):
+class ConsoleView(ViewFrames, ViewAccess, ViewSafety):
     """The operator's browser view, served by viser on ``host:port``.
 
     Args:
@@ -56,11 +57,14 @@ class ConsoleView(ViewFrames, ViewAccess):
         window: seconds shown in the plots.
         security: tokens, allowlists and control lease shared with the API (console.security);
             default: new random tokens (no browser can connect: closed until configured).
+        confirm_factor: a slider change larger than this factor (or from / to 0) asks for confirmation.
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, security: Security | None = None) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, security: Security | None = None, confirm_factor: float = 2.0) -> None:
         self.rt = runtime
         self._init_access(security, host)
+        self.large_change = LargeChangeGuard(confirm_factor)
+        """Slider changes above ``confirm_factor`` x ask for confirmation."""
         self.host, self.port = host, port
         self.fps = fps
         self.window = window
@@ -160,6 +164,7 @@ class ConsoleView(ViewFrames, ViewAccess):
         gui = self.server.gui
         rt = self.rt
         gui.configure_theme(control_width="large", dark_mode=False)
+        self._add_safety_bar(gui)  # E-stop first, then the fault banner
         self.status_md = gui.add_markdown("starting ...")
         gui.add_markdown("legs: <span style='color:#969696'>■ pilot (ghost)</span> · <span style='color:#1f77b4'>■ exoskeleton</span> · <span style='color:#ff7f0e'>■ predicted</span> · <span style='color:#d62728'>→ τ_h</span>")
         n = int(self.window * 25)
@@ -198,7 +203,6 @@ class ConsoleView(ViewFrames, ViewAccess):
             self.start_btn = gui.add_button("Start trial", color="green")
             self.stop_btn = gui.add_button("Stop trial")
             self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
-            self.estop_btn = gui.add_button("E-stop", color="red", hint="zero torque, latched until reset")
             self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
             self.note = gui.add_text("Note", initial_value="")
             self.mark_btn = gui.add_button("Mark event")
@@ -290,7 +294,13 @@ class ConsoleView(ViewFrames, ViewAccess):
                 return
             self._who(event)
             v = float(sl.value)
-            if getattr(store.current, name) == v:
+            old = float(getattr(store.current, name))
+            if old == v:
+                return
+            ask = self.large_change.check(event.client_id, name, old, v, hi - lo)
+            if ask is not None:  # held: undo in the browser, ask once
+                sl.value = old
+                event.client.add_notification("confirm", ask, auto_close_seconds=8.0, color="orange")
                 return
             try:
                 store.update("slider", **{name: v})
