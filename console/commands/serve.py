@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="bind address of the API and the view (default 127.0.0.1)")
     p.add_argument("--recordings", default="recordings", metavar="DIR", help="directory of the trial .rrd files (default ./recordings)")
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz, 200-2000 (default 1000)")
+    p.add_argument("--catalog", default=None, metavar="PATH", help="trial catalogue (SQLite; default: catalog.sqlite in the recordings folder)")
     p.add_argument("--no-record", action="store_true", help="start with recording off")
     p.add_argument("--auth-file", default=None, metavar="PATH", help="TOML file with [tokens] operator = \"...\" (and observer = \"...\"); default: new tokens, printed once in the view URL")
     p.add_argument("--no-auth", action="store_true", help="no tokens (loopback only): every local program, and every web page that passes the Origin check, may then move the leg")
@@ -51,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from backend.params import ParameterError
 
     from backend.telemetry import CommandError
+    from console.catalog import attach as attach_catalog
     from console.commands.preflight import PreflightError, check_all
     from console.live.runtime import Runtime
     from console.security import Role, Security, SecurityError, ViserGateError
@@ -100,14 +102,16 @@ def run(args: argparse.Namespace) -> int:
     except CommandError as exc:
         print(f"mipexo serve: the engine process did not start ({exc}); check --plant and its arguments", file=sys.stderr)
         return 2
-    view = None
+    view = catalog = None
     try:
+        catalog = attach_catalog(rt, path=args.catalog)  # files every trial (docs/CATALOG.md)
         try:
-            view = ConsoleView(rt, host=args.host, port=args.viser_port, security=sec).start()
+            view = ConsoleView(rt, host=args.host, port=args.viser_port, catalog=catalog, security=sec).start()
         except ViserGateError as exc:
             print(f"mipexo serve: {exc}", file=sys.stderr)
             return 2
         app = create_app(rt, security=sec)
+        app.state.catalog = catalog
         tls = {"ssl_certfile": args.tls_cert, "ssl_keyfile": args.tls_key} if args.tls_cert else {}
         config = uvicorn.Config(app, host=args.host, port=args.api_port, log_level="warning", lifespan="on", **tls)
         server = uvicorn.Server(config)
@@ -125,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
         elif sec.tokens.source != "generated":
             print(f"  tokens:         from {sec.tokens.source}", flush=True)
         print(f"  recordings:     {rt.recordings.resolve()}", flush=True)
+        print(f"  trials:         {api}/trials   catalogue {catalog.status()['path'] or 'UNAVAILABLE: ' + str(catalog.error)}", flush=True)
         print(f"  engine:         pid {info.get('pid')}, {args.rate:g} Hz, {info.get('rt')} ({info.get('rt_detail')}), plant {args.plant}" + (f" ({args.preset})" if args.plant == "sim" else "") + f", {rt.leg} leg", flush=True)
         print(f"  shared memory:  {rt.ring.name} {rt.status_block.name}", flush=True)
         print("Ctrl-C stops.", flush=True)
@@ -133,4 +138,6 @@ def run(args: argparse.Namespace) -> int:
         if view is not None:
             view.close()
         rt.close()
+        if catalog is not None:
+            catalog.close()
     return 0

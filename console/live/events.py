@@ -29,7 +29,7 @@ class Event:
     time: float
     """Wall clock (s since the epoch)."""
     kind: str
-    """"gain", "sim", "mark", "fault", "trial", "controller", "record"."""
+    """"gain", "sim", "mark", "fault", "trial", "controller", "record", "catalog"."""
     source: str
     text: str
     data: dict = field(default_factory=dict)
@@ -63,9 +63,13 @@ class EventLog:
         except ValueError:
             pass
 
-    def emit_event(self, kind: str, text: str, data: dict | None = None, *, source: str = "console") -> None:
-        """Record an event from outside the runtime (e.g. a change of control, console.security)."""
-        self._emit(Event(time.time(), kind, source, text, dict(data or {})))
+    def notify(self, kind: str, source: str, text: str, **data) -> Event:
+        """An event from another part of the console (e.g. ``catalog``) to the subscribers and the recording."""
+        import time
+
+        ev = Event(time.time(), kind, source, text, data)
+        self._emit(ev)
+        return ev
 
     def _emit(self, ev: Event) -> None:
         who = current_principal() if ev.who is None else None

@@ -14,7 +14,9 @@ viser, in two places that viser's code looks up at run time:
    handshake never opens, so a client without the token sees nothing.
    ``build`` fails closed: if the wrapper was not called (viser changed), it
    raises instead of serving an open view.
-2. **The messages.**  Incoming GUI messages are filtered per client before
+2. **The messages.**  Every GUI callback viser runs in its thread pool runs
+   with its client's principal (:func:`~console.security.current_principal`).
+   Incoming GUI messages are filtered per client before
    viser dispatches them: an observer may press only the elements allowed with
    :meth:`observer_may` (the E-stop); an operator needs the control lease
    except on :meth:`lease_free` elements (*Take control*).  A refused change is
@@ -105,7 +107,26 @@ class ViserGate:
             await inner(client_id, message)
 
         ws._handle_incoming_message = filtered
+        self._wrap_executor(server)
         return server
+
+    def _wrap_executor(self, server) -> None:
+        """Each GUI callback runs with its client's principal (no stale one from the pool thread's last task)."""
+        pool = server._thread_executor
+        submit = pool.submit
+
+        def run_as(who, fn, args, kwargs):
+            set_principal(who)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                set_principal(None)
+
+        def gated_submit(fn, *args, **kwargs):
+            cid = getattr(args[0], "client_id", None) if args else None
+            return submit(run_as, self.principal(cid), fn, args, kwargs)
+
+        pool.submit = gated_submit
 
     # -- which elements ----------------------------------------------------------------
     def observer_may(self, *handles) -> None:

@@ -55,6 +55,11 @@ from console.web.telemetry_ws import (
 __all__ = ["create_app", "get_runtime", "model_from_params", "GainsUpdate", "SimUpdate", "ApiServerThread", "sample_json", "SAMPLE_KEYS", "JOINT_KEYS"]
 
 # -- factory -----------------------------------------------------------------------------
+def _notifier(rt: Runtime):
+    """Control changes (console.security) go into the runtime's event log and recording."""
+    return lambda kind, text, data: rt.notify(kind, "console", text, **data)
+
+
 def create_app(
     runtime: Runtime | None = None,
     *,
@@ -78,7 +83,7 @@ def create_app(
         if getattr(app.state, "runtime", None) is None and runtime_factory is not None:
             owned = await asyncio.to_thread(runtime_factory)
             app.state.runtime = owned
-            sec.bind_events(owned.emit_event)
+            sec.bind_events(_notifier(owned))
         try:
             yield
         finally:
@@ -99,7 +104,7 @@ def create_app(
     document_responses(app)
     app.state.runtime = runtime
     if runtime is not None:
-        sec.bind_events(runtime.emit_event)
+        sec.bind_events(_notifier(runtime))
     _security.install(app, sec)
 
     @app.exception_handler(ParameterError)
@@ -116,10 +121,14 @@ def create_app(
 
     for r in (status_router, gains_router, trials_router, safety_router, recordings_router, telemetry_router):
         app.include_router(r, prefix="/api")
+    from ..catalog import routers as catalog_routers  # /api/subjects, /api/sessions, /api/trials, /api/presets, /trials (app.state.catalog)
+
+    for r in catalog_routers():
+        app.include_router(r)
 
     @app.get("/", include_in_schema=False)
     def root() -> dict:
-        return {"api": "/api/status", "docs": "/docs", "telemetry": "/api/telemetry"}
+        return {"api": "/api/status", "docs": "/docs", "telemetry": "/api/telemetry", "trials": "/trials"}
 
     return app
 

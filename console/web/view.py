@@ -60,8 +60,11 @@ class ConsoleView(ViewFrames, ViewAccess, ViewSafety):
         confirm_factor: a slider change larger than this factor (or from / to 0) asks for confirmation.
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, security: Security | None = None, confirm_factor: float = 2.0) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, catalog=None, security: Security | None = None, confirm_factor: float = 2.0) -> None:
         self.rt = runtime
+        self.catalog = catalog
+        """The console's :class:`console.catalog.CatalogLink` (presets, warm/cold predictor), or None."""
+        self.catalog_gui = None
         self._init_access(security, host)
         self.large_change = LargeChangeGuard(confirm_factor)
         """Slider changes above ``confirm_factor`` x ask for confirmation."""
@@ -217,6 +220,10 @@ class ConsoleView(ViewFrames, ViewAccess, ViewSafety):
                     if md.get("live") and name not in TWO_LINK_ONLY:
                         self._add_slider(name, md, rt.sim)
             self._build_two_link_gui()
+        if self.catalog is not None:
+            from ..catalog._view import add_catalog_gui
+
+            self.catalog_gui = add_catalog_gui(self.server, rt, self.catalog, say=self._say)
         self.message = gui.add_markdown("")
         with gui.add_folder("Events", expand_by_default=False):
             self.events_md = gui.add_markdown("")
