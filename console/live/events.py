@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
