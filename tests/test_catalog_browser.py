@@ -18,6 +18,10 @@ from tests.test_console_browser import ARGS, CHROMIUM, _free_port
 pytestmark = pytest.mark.browser
 
 
+HTTP = httpx.Client()
+"""The API client of the tests: the console fixture gives it the operator's Bearer token."""
+
+
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
     if not os.path.exists(CHROMIUM):
@@ -28,18 +32,21 @@ def console(tmp_path_factory):
     from console.web.api import ApiServerThread, create_app
     from console.catalog import attach
     from console.live.runtime import Runtime
+    from console.security import Security
     from console.web.view import ConsoleView
 
+    sec = Security.create()
+    HTTP.headers.update(sec.bearer())
     rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()
     link = attach(rt)
-    view = ConsoleView(rt, port=_free_port(), catalog=link).start()
-    app = create_app(rt)
+    view = ConsoleView(rt, port=_free_port(), catalog=link, security=sec).start()
+    app = create_app(rt, security=sec)
     app.state.catalog = link
     api = ApiServerThread(app, port=_free_port()).start()
     ids = {}
     for code, controller in (("S01", "mip"), ("S02", "sac")):
-        httpx.post(api.url + "/api/subjects", json={"code": code}).raise_for_status()
-        httpx.post(api.url + "/api/sessions", json={"subject": code}).raise_for_status()
+        HTTP.post(api.url + "/api/subjects", json={"code": code}).raise_for_status()
+        HTTP.post(api.url + "/api/sessions", json={"subject": code}).raise_for_status()
         ids[controller] = rt.start_trial(controller=controller, source="test")["id"]
         time.sleep(3.3)  # three gait cycles of the 1 Hz pilot
         rt.stop_trial(source="test")
@@ -65,9 +72,9 @@ def browser(console):
 
 @pytest.fixture(scope="module")
 def page(console, browser):
-    _, _, api, _, _ = console
+    _, view, api, _, _ = console
     pg = browser.new_page()
-    pg.goto(api.url + "/trials")
+    pg.goto(view.security.url(api.url + "/trials"))  # ?token= once, then the cookie
     pg.locator("#trials tbody tr[data-id]").nth(1).wait_for(timeout=30_000)
     return pg
 
@@ -93,7 +100,7 @@ def test_page_lists_and_filters(page, console):
 
 def test_sort_by_a_metric(page, console):
     _, _, api, _, ids = console
-    rows = httpx.get(api.url + "/api/trials").json()
+    rows = HTTP.get(api.url + "/api/trials").json()
     by = sorted(rows, key=lambda r: r["metrics"]["tau_h_rms_steady"], reverse=True)
     page.select_option("#f-sort", "metrics.tau_h_rms_steady")
     if not page.locator("#f-desc").is_checked():
@@ -114,10 +121,10 @@ def test_notes_and_files(page, console):
     page.fill("#d-notes", "pilot tired after this one")
     page.click("#d-notes-save")
     page.wait_for_function("() => document.getElementById('d-notes-msg').textContent === 'saved'")
-    assert httpx.get(api.url + f"/api/trials/{ids['sac']}").json()["notes"] == "pilot tired after this one"
+    assert HTTP.get(api.url + f"/api/trials/{ids['sac']}").json()["notes"] == "pilot tired after this one"
     assert page.locator(f"tr[data-id='{ids['sac']}'] td[data-key='notes']").inner_text() == "pilot tired after this one"
     href = page.locator("#d-files a").first.get_attribute("href")
-    assert httpx.get(api.url + href).content[:4] == b"RRF2"
+    assert HTTP.get(api.url + href).content[:4] == b"RRF2"
 
 
 def test_compare_two_trials(page, console):
@@ -131,7 +138,7 @@ def test_compare_two_trials(page, console):
         d = page.locator(f"#c-plot-angle svg path[data-label='{label}']").get_attribute("d")
         assert d.count("L") >= 90, label  # 101 phase points
     assert page.locator("#c-plot-tau svg path[data-label='A τ_h']").count() == 1
-    a, b = (httpx.get(api.url + f"/api/trials/{x}").json() for x in page.evaluate("selected"))
+    a, b = (HTTP.get(api.url + f"/api/trials/{x}").json() for x in page.evaluate("selected"))
     cells = page.locator("#c-metrics tr[data-metric='rmse'] td").all_inner_texts()
     assert [float(c) for c in cells[:2]] == [pytest.approx(a["rmse"], rel=1e-3), pytest.approx(b["rmse"], rel=1e-3)]
     assert float(cells[2]) == pytest.approx(b["rmse"] / a["rmse"], rel=1e-3)
@@ -150,7 +157,7 @@ def test_open_in_rerun_web_viewer(page, console, browser):
     url = page.locator("#d-rerun-link").get_attribute("href")
     assert url.startswith("http://127.0.0.1:") and "rerun%2Bhttp://127.0.0.1:" in url and popup.url == url
     assert str(link.viewer.file).endswith(f"{ids['mip']}.rrd")
-    r = httpx.get(url, timeout=10.0)
+    r = HTTP.get(url, timeout=10.0)
     assert r.status_code == 200 and "rerun" in r.text.lower()
     popup.close()
     link.viewer.stop()
@@ -159,7 +166,7 @@ def test_open_in_rerun_web_viewer(page, console, browser):
 def test_view_saves_a_gain_preset(console, browser):
     rt, view, api, _, _ = console
     pg = browser.new_page()
-    pg.goto(view.url)
+    pg.goto(view.security.url(view.url + "/"))
     pg.get_by_text("Save gains as preset").first.wait_for(timeout=60_000)
     box = pg.locator("xpath=//label[text()='Preset name']/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input")
     box.fill("from-view")
@@ -169,10 +176,10 @@ def test_view_saves_a_gain_preset(console, browser):
     deadline = time.time() + 10
     names = []
     while time.time() < deadline and "from-view" not in names:
-        names = [p["name"] for p in httpx.get(api.url + "/api/presets").json()]
+        names = [p["name"] for p in HTTP.get(api.url + "/api/presets").json()]
         time.sleep(0.1)
     assert "from-view" in names
-    p = httpx.get(api.url + "/api/presets/from-view").json()
+    p = HTTP.get(api.url + "/api/presets/from-view").json()
     assert p["gains"] == rt.gains.current.to_dict() and p["source"] == "viser" and p["subject"] == "S02"
     pg.get_by_text("predictor").first.wait_for(timeout=10_000)
     pg.close()

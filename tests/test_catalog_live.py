@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from console.security import Security
 from console.web.api import create_app
 from console.catalog import attach
 from console.recording.recorder import read_scalars
@@ -43,9 +44,10 @@ def live(tmp_path_factory):
     rec = tmp_path_factory.mktemp("recordings")
     with Runtime(recordings=rec) as rt:
         link = attach(rt)
-        app = create_app(rt)
+        sec = Security.create(ports=(8000,))
+        app = create_app(rt, security=sec)
         app.state.catalog = link
-        api = TestClient(app)
+        api = TestClient(app, base_url="http://127.0.0.1:8000", headers=sec.bearer())
         assert api.post("/api/subjects", json={"code": "S01", "mass_kg": 70.0}).status_code == 201
         assert api.post("/api/sessions", json={"subject": "S01", "operator": "test"}).status_code == 201
         saved = api.post("/api/presets", json={"name": "soft", "gains": {"k_s": 60.0}})
@@ -146,9 +148,16 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+TOKEN = "catalog-test-operator-token-0123"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
 def _serve(rec: Path, port: int) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "console", "serve", "--recordings", str(rec), "--api-port", str(port), "--viser-port", str(_free_port())]
+    auth = rec / "auth.toml"  # known tokens (docs/SECURITY.md), so the test can call the served API
+    auth.write_text(f'[tokens]\noperator = "{TOKEN}"\n')
+    auth.chmod(0o600)
+    cmd = [sys.executable, "-m", "console", "serve", "--recordings", str(rec), "--api-port", str(port), "--viser-port", str(_free_port()), "--auth-file", str(auth)]
     return subprocess.Popen(cmd, env=env, cwd=rec, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
 
@@ -157,7 +166,7 @@ def _up(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.stdout.read().decode(errors="replace")
         try:
-            if httpx.get(url + "/api/status", timeout=1.0).status_code == 200:
+            if httpx.get(url + "/api/status", headers=AUTH, timeout=1.0).status_code == 200:
                 return
         except httpx.HTTPError:
             pass
@@ -171,8 +180,8 @@ def test_killed_console_leaves_an_interrupted_row_and_a_readable_recording(tmp_p
     proc = _serve(tmp_path, port)
     try:
         _up(url, proc)
-        tid = httpx.post(url + "/api/trials", json={"controller": "mip"}, timeout=20.0).json()["id"]
-        assert _wait(lambda: [r["id"] for r in httpx.get(url + "/api/trials", params={"status": "running"}).json()] == [tid])
+        tid = httpx.post(url + "/api/trials", headers=AUTH, json={"controller": "mip"}, timeout=20.0).json()["id"]
+        assert _wait(lambda: [r["id"] for r in httpx.get(url + "/api/trials", headers=AUTH, params={"status": "running"}).json()] == [tid])
         time.sleep(2.5)  # the recorder puts the file on disk about once a second
     finally:
         proc.send_signal(signal.SIGKILL)
@@ -182,12 +191,12 @@ def test_killed_console_leaves_an_interrupted_row_and_a_readable_recording(tmp_p
     again = _serve(tmp_path, port2)
     try:
         _up(url2, again)
-        st = httpx.get(url2 + "/api/catalog").json()
+        st = httpx.get(url2 + "/api/catalog", headers=AUTH).json()
         assert st["recovered"] == [tid]
-        t = httpx.get(url2 + f"/api/trials/{tid}").json()
+        t = httpx.get(url2 + f"/api/trials/{tid}", headers=AUTH).json()
         assert t["status"] == "interrupted" and t["stop_reason"].startswith("console died")
         assert t["ticks"] > 1000 and t["rmse"] > 0 and len(t["metrics"]["cycles"]) >= 1
-        listed = httpx.get(url2 + "/api/trials").json()
+        listed = httpx.get(url2 + "/api/trials", headers=AUTH).json()
         assert [r["id"] for r in listed] == [tid]
         rrd = next(f["path"] for f in t["files"] if f["kind"] == "rrd")
         cols = read_scalars(rrd, ["/angles/theta"])  # salvaged if it ends mid-frame
@@ -204,9 +213,10 @@ def test_corrupt_catalogue_is_reported_and_recording_goes_on(tmp_path):
     (tmp_path / "catalog.sqlite").write_bytes(b"garbage, not a database " * 300)
     with Runtime(recordings=tmp_path) as rt:
         link = attach(rt)
-        app = create_app(rt)
+        sec = Security.create(ports=(8000,))
+        app = create_app(rt, security=sec)
         app.state.catalog = link
-        api = TestClient(app)
+        api = TestClient(app, base_url="http://127.0.0.1:8000", headers=sec.bearer())
         assert link.catalog is None and "corrupt or not a catalogue" in link.error
         assert any(e.kind == "catalog" and "corrupt" in e.text for e in rt.events)
         r = api.get("/api/trials")
