@@ -54,6 +54,7 @@ def test_killing_the_console_makes_the_engine_safe(tmp_path):
     engine_pid = None
     try:
         names = None
+        token = None
         deadline = time.time() + 60
         lines = []
         while time.time() < deadline:
@@ -61,19 +62,23 @@ def test_killing_the_console_makes_the_engine_safe(tmp_path):
             if not line:
                 break
             lines.append(line)
+            t = re.search(r"view \(viser\):\s+\S+\?token=([\w-]+)", line)  # the operator's URL, printed once
+            if t:
+                token = t.group(1)
             m = re.search(r"shared memory:\s+(\S+)\s+(\S+)", line)
             if m:
                 names = m.groups()
                 break
-        assert names, "".join(lines)
+        assert names and token, "".join(lines)
+        auth = {"Authorization": f"Bearer {token}"}
         base = f"http://127.0.0.1:{api}"
         for _ in range(100):
             try:
-                httpx.get(base + "/api/status", timeout=1).raise_for_status()
+                httpx.get(base + "/api/status", headers=auth, timeout=1).raise_for_status()
                 break
             except httpx.HTTPError:
                 time.sleep(0.1)
-        r = httpx.post(base + "/api/trials", json={"controller": "mip"}, timeout=20)
+        r = httpx.post(base + "/api/trials", json={"controller": "mip"}, headers=auth, timeout=20)
         assert r.status_code == 201, r.text
         trial_id = r.json()["id"]
         status = StatusBlock(name=names[1], create=False)

@@ -73,6 +73,8 @@ def document_responses(app: FastAPI) -> None:
                     add(409, conflict)
                 if (method, path) in _NOT_FOUND:
                     add(404, _NOT_FOUND[(method, path)])
+                elif "{" in path:  # a path parameter names a thing that may not exist
+                    add(404, "no such " + path.rsplit("{", 1)[1].rstrip("}/").split("}")[0].replace("_", " "))
                 if op.get("parameters") or "requestBody" in op:
                     rs.setdefault("422", {"description": "a field out of its range or of the wrong type (the message names the field and the allowed range)", "content": _ERROR})
         app.openapi_schema = schema
