@@ -15,11 +15,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("console.commands.serve", "run the operator console (engine process + viser view + HTTP API), 127.0.0.1 by default"),
     "simulate": ("console.commands.simulate", "run one offline trial and write a CSV (and .rrd)"),
     "reproduce": ("console.commands.reproduce", "reproduce the paper's Table 1 (or Table 2 with --hualex)"),
+    "robustness": ("console.commands.robustness", "SAC vs MIP on a seeded suite of unseen gaits, sensing and model errors"),
     "bench": ("console.commands.bench", "measure tick cost, offline speed (--live, --can: live and CAN paths)"),
     "replay": ("console.commands.replay", "open a recorded .rrd in the Rerun viewer"),
     "rig-emulator": ("console.commands.rig_emulator", "run the simulated leg behind the CAN protocol"),
     "trials": ("console.catalog.trials_cmd", "the trial catalogue: list, show, export (CSV/Parquet), report"),
     "subjects": ("console.catalog.subjects_cmd", "the subjects of the trial catalogue: list, add, show, update"),
+    "sweep": ("console.commands.sweep", "run a study's points (grid x random x seeds) on Dask into DIR/results.parquet"),
+    "tune": ("console.commands.tune", "tune gains with Optuna over a set of conditions, under safety constraints"),
+    "study": ("console.commands.study", "study tools: `study report DIR` draws a study's PNGs and one HTML page"),
 }
 
 

@@ -20,10 +20,12 @@ CSV_COLUMNS = SAMPLE_FIELDS  # t,theta_h,dtheta_h,theta,dtheta,theta_hat,dtheta_
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--leg", choices=("1dof", "two-link"), default="1dof", help="which leg (default: 1dof)")
     p.add_argument("--controller", choices=CONTROLLER_MODES, default="mip")
-    p.add_argument("--pilot", default="sine", help="sine | multi (1dof), gait (two-link)")
+    p.add_argument("--pilot", default="sine", help="sine | multi | harmonics | chirp | knee | step (1dof; --set pilot.FIELD=VALUE), gait (two-link)")
+    p.add_argument("--pilot-file", metavar="PATH", help="1dof: the pilot from a CSV t,theta_h[,heel_strike] (sim/pilot_file.py)")
+    p.add_argument("--preset", choices=("paper", "rig_like"), default="paper", help="1dof: simulated leg as serve's presets (default paper)")
     p.add_argument("--model-error", type=float, default=0.0, metavar="E", help="J_hat = (1-E) J, B_hat = (1-E) B; E in [0, 1)")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
-    p.add_argument("--predictor", choices=PREDICTOR_MODES, default="ilc", help="ilc (default, anticipating) or paper")
+    p.add_argument("--predictor", choices=PREDICTOR_MODES, default="robust", help="robust (default), ilc (anticipating DMP) or paper")
     p.add_argument("--accel", choices=ACCEL_MODES, default="measured", help="acceleration source of eq. 7 (default measured)")
     p.add_argument("--speed", type=float, default=1.0, metavar="V", help="two-link: walking speed in m/s")
     from console.commands.two_link import add_two_link_arguments
@@ -32,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (default 1000)")
     p.add_argument("--csv", required=True, metavar="PATH", help="per-tick CSV; PATH.json gets every parameter")
     p.add_argument("--rrd", metavar="PATH", help="also write a Rerun recording")
+    p.add_argument("--warm-start", metavar="PATH", help="1dof, robust predictor: start from a state learned in an earlier trial (same pilot, leg, preset)")
+    p.add_argument("--warm-start-out", metavar="PATH", help="1dof, robust predictor: write the learned state at the end of the trial")
     p.add_argument("--catalog", metavar="PATH", help="also file the run in this trial catalogue (origin simulate; docs/CATALOG.md)")
     p.add_argument(
         "--set",
@@ -41,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="override any parameter, e.g. leg.J=0.05 gains.alpha=50 sensors.velocity_noise=0.01 predictor.gate=false "
         "(sections: leg, sensors, gains, predictor, dmp, accel, limits); repeatable",
     )
+    p.add_argument("--gains-file", metavar="PATH", help="start from the [gains] of a preset file (mipexo tune's best_gains.toml); --set still overrides")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
             print("error: --catalog files 1-DOF runs only (the two-link leg is not filed yet: docs/CATALOG.md)", file=sys.stderr)
             return 2
         return simulate_two_link(args)
-    from sim.scenarios import build_engine, metrics, parse_overrides, run_trial
+    from sim.scenarios import build_engine, metrics, run_trial
 
     if not (0.0 < args.duration <= 3600.0):
         print(f"error: --duration = {args.duration} is not allowed: must be in (0, 3600] s", file=sys.stderr)
@@ -60,15 +65,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --rate = {args.rate} is not allowed: must be in [200, 2000] Hz", file=sys.stderr)
         return 2
     try:
-        from backend.control import AccelParams, PredictorParams
+        from backend.control import PredictorParams
+        from sim.trial_presets import trial_setup
 
-        base = {"predictor": PredictorParams(mode=args.predictor), "accel": AccelParams(source=args.accel)}
-        o = parse_overrides(args.set, base)
+        base = {"predictor": PredictorParams(mode=args.predictor)}
+        if args.gains_file:
+            from backend.gains import Gains
+            from console.study import load_gains_file
+
+            base["gains"] = Gains(**load_gains_file(args.gains_file))
+        o = trial_setup(preset_name=args.preset, pilot=args.pilot, pilot_file=args.pilot_file, items=args.set, duration=args.duration, accel_source=args.accel, base=base)
         engine = build_engine(
             controller=args.controller,
             predictor=o["predictor"],
             accel=o["accel"],
-            pilot=args.pilot,
+            pilot=o["pilot"],
             model_error=args.model_error,
             dt=1.0 / args.rate,
             leg=o.get("leg"),
@@ -77,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
             limits=o.get("limits"),
             dmp=o.get("dmp"),
         )
+        meta = _warm_start(args, engine, o)
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -92,9 +104,11 @@ def run(args: argparse.Namespace) -> int:
     sidecar = {
         "command": "simulate",
         "controller": args.controller,
+        "preset": args.preset,
         "overrides": list(args.set),
+        "warm_start": args.warm_start,
         "predictor": engine.predictor.params.to_dict(),
-        "dmp": engine.predictor.dmp_params.to_dict(),
+        "dmp": engine.predictor.dmp_params.to_dict() if hasattr(engine.predictor, "dmp_params") else None,
         "accel": engine.controller.accel_params.to_dict(),
         "model": engine.controller.model.to_dict(),
         "model_error": args.model_error,
@@ -111,6 +125,11 @@ def run(args: argparse.Namespace) -> int:
         "metrics": {k: v for k, v in m.items() if k != "cycles"},
         "cycles": m["cycles"],
     }
+    if args.warm_start_out:
+        from backend.control.robust import write_state_file
+
+        write_state_file(args.warm_start_out, engine.predictor.to_state(meta))
+        sidecar["warm_start_out"] = args.warm_start_out
     Path(str(csv) + ".json").write_text(json.dumps(sidecar, indent=2))
     if args.rrd:
         from console.recording.offline_rrd import write_rrd
@@ -131,6 +150,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: the trial ended in fault {engine.safety.fault}: {engine.safety.fault_detail}", file=sys.stderr)
         return 1
     return 0
+
+
+def _warm_start(args: argparse.Namespace, engine, o: dict) -> dict | None:
+    """Load ``--warm-start`` into the predictor (refusing a mismatched file); the meta a saved state names."""
+    if not (args.warm_start or args.warm_start_out):
+        return None
+    from sim.leg import LegParams
+    from sim.warm_start import trial_meta
+
+    if not hasattr(engine.predictor, "to_state"):
+        raise ParameterError("--predictor", engine.predictor.params.mode, "'robust' with --warm-start / --warm-start-out")
+    meta = trial_meta(pilot=o["pilot"], leg=o.get("leg") or LegParams(), preset=args.preset)
+    if args.warm_start:
+        from backend.control.robust import read_state_file
+
+        engine.predictor.from_state(read_state_file(args.warm_start), expect_meta=meta)
+    return meta
 
 
 def _progress(duration: float, dt: float):
