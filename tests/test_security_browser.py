@@ -11,18 +11,16 @@
 from __future__ import annotations
 
 import http.server
-import os
-import socket
 import threading
 import time
 
 import httpx
 import pytest
 
+from _served import ARGS, CHROMIUM, require_chromium, served_console
+
 pytestmark = pytest.mark.browser
 
-CHROMIUM = os.environ.get("MIPEXO_CHROMIUM", "/usr/bin/chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 EVIL_JS = """
 async ([viewPort, apiPort, proto]) => {
@@ -50,34 +48,13 @@ async ([viewPort, apiPort, proto]) => {
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    if not os.path.exists(CHROMIUM):
-        msg = f"no Chromium at {CHROMIUM} (Debian: apt-get install chromium; .ci/run installs it)"
-        if os.environ.get("CI"):
-            pytest.fail(msg)
-        pytest.skip(msg)
-    from console.web.api import ApiServerThread, create_app
-    from console.live.runtime import Runtime
-    from console.security import Security
-    from console.web.view import ConsoleView
-
-    sec = Security.create()
-    rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()
-    view = ConsoleView(rt, port=_free_port(), security=sec).start()
-    api = ApiServerThread(create_app(rt, security=sec), port=_free_port()).start()
-    http_client = httpx.Client(base_url=api.url, headers=sec.bearer())
-    yield rt, sec, view, api, http_client
-    http_client.close()
-    api.stop()
-    view.close()
-    rt.close()
+    require_chromium()
+    with served_console(tmp_path_factory.mktemp("recordings")) as (rt, sec, view, api):
+        with httpx.Client(base_url=api.url, headers=sec.bearer()) as http_client:
+            yield rt, sec, view, api, http_client
 
 
 @pytest.fixture(scope="module")

@@ -10,47 +10,24 @@ Screenshots are checked by their pixels, not by eye.
 from __future__ import annotations
 
 import io
-import os
-import socket
 import time
 
 import httpx
 import pytest
 
+from _served import ARGS, CHROMIUM, require_chromium, served_console
+
 pytestmark = pytest.mark.browser
 
-CHROMIUM = os.environ.get("MIPEXO_CHROMIUM", "/usr/bin/chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    if not os.path.exists(CHROMIUM):
-        msg = f"no Chromium at {CHROMIUM} (Debian: apt-get install chromium; .ci/run installs it)"
-        if os.environ.get("CI"):
-            pytest.fail(msg)
-        pytest.skip(msg)
-    from console.live.runtime import Runtime
-    from console.security import Security
-    from console.web.api import ApiServerThread, create_app
-    from console.web.view import ConsoleView
-
-    sec = Security.create()
-    rt = Runtime(recordings=tmp_path_factory.mktemp("recordings")).start()
-    view = ConsoleView(rt, port=_free_port(), security=sec).start()
-    api = ApiServerThread(create_app(rt, security=sec), port=_free_port()).start()
-    c = httpx.Client(base_url=api.url, headers=sec.bearer())
-    yield rt, sec, view, c
-    c.close()
-    api.stop()
-    view.close()
-    rt.close()
+    require_chromium()
+    with served_console(tmp_path_factory.mktemp("recordings")) as (rt, sec, view, api):
+        with httpx.Client(base_url=api.url, headers=sec.bearer()) as c:
+            yield rt, sec, view, c
 
 
 @pytest.fixture(scope="module")
