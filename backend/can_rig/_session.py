@@ -14,7 +14,7 @@ Nh.  Both derive the session key
 and from then on every other frame is a secured frame under Ks
 (:mod:`._secoc`).  The host refuses a rig whose version or leg differs from
 what its controller models (``can_session``).  Frames are packed with
-``struct`` and described, bit for bit, by ``assets/can/mipexo.dbc``
+``struct`` and described, bit for bit, by ``backend/assets/can/mipexo.dbc``
 (a test decodes them with cantools).
 """
 

@@ -1,4 +1,4 @@
-"""``mipexo bench``: tick cost, offline speed and the time of ``reproduce`` (``--live``, ``--can``: the live paths)."""
+"""``mipexo bench``: tick cost, offline speed and the time of ``reproduce`` (``--live``, ``--can``: the live paths; ``--soak``: memory and lost ticks over a long recorded trial)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--live", action="store_true", help="benchmark the live console (engine process + console + headless browser)")
     p.add_argument("--can", action="store_true", help="benchmark the CAN round trip (virtual bus and loopback transport)")
+    p.add_argument("--soak", action="store_true", help="one long recorded trial on the live console: ticks lost, console and engine memory growth (MB/min)")
     p.add_argument("--sweep", action="store_true", help="benchmark studies: Dask overhead per point, 2 vs 1 workers, simulated s per wall s")
-    p.add_argument("--duration", type=float, default=60.0, help="--live: seconds to run (default 60)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to run: --live (default 60), --soak (default 3600)")
     p.add_argument("--catalog", action="store_true", help="--live: four runs, without / with / with / without the trial catalogue filing the trial and every gain change (before/after in one run)")
     p.add_argument("--repeat", type=int, default=5, help="offline: repetitions of each timing (default 5)")
 
@@ -85,12 +86,22 @@ def offline(repeat: int = 5) -> dict:
     t0 = time.perf_counter()
     reproduce()
     res["reproduce_seconds"] = time.perf_counter() - t0
-    res["goals"] = {"mip_tick_median_us": 15.0, "offline_realtime_factor": 50.0, "reproduce_seconds": 10.0}
+    from console.bench.legs import LEG_TICK_GOALS_US, leg_ticks
+
+    res["leg_tick_us"] = leg_ticks(repeat=max(1, min(3, repeat)))
+    res["goals"] = {"mip_tick_median_us": 15.0, "offline_realtime_factor": 50.0, "reproduce_seconds": 10.0, "leg_tick_median_us": LEG_TICK_GOALS_US}
     return res
 
 
 def run(args: argparse.Namespace) -> int:
     doc: dict = {}
+    if args.duration is None:
+        args.duration = 3600.0 if args.soak else 60.0
+    if args.soak:
+        from console.bench.soak import format_soak, run_soak
+
+        doc["soak"] = run_soak(args)
+        print(format_soak(doc["soak"]))
     if args.live:
         from console.bench.live import format_live, run_live
 
@@ -118,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
 
         doc["sweep"] = sweep_bench()
         print(format_sweep(doc["sweep"]))
-    if not (args.live or args.can or args.sweep):
+    if not (args.live or args.can or args.soak or args.sweep):
         doc["offline"] = r = offline(args.repeat)
         print("controller tick (predictor + controller + safety), us:")
         for k, v in r["tick_us"].items():
@@ -127,6 +138,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"offline run (MIP, sine, 10 s): {f['median']:.1f} x real time (min {f['min']:.1f})  [goal >= 50]")
         print(f"mipexo reproduce: {r['reproduce_seconds']:.2f} s  [goal < 10]")
         print(f"MIP tick median: {r['tick_us']['mip_no_learning']['median']:.2f} us  [goal <= 15]")
+        print("whole tick per leg (plant + predictor + SAC/MIP + safety, Engine.tick offline), us:")
+        for k, v in r["leg_tick_us"].items():
+            goal = f"  [goal <= {v['goal_median']:g}]" if v["goal_median"] else ""
+            print(f"  {k:20s} median {v['median']:6.1f}  p99 {v['p99']:7.1f}{goal}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(doc, indent=2))

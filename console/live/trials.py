@@ -12,10 +12,13 @@ from pathlib import Path
 
 from backend.params import ParameterError
 from backend.telemetry import CommandError
+from sim.legs import leg_spec
 
-from .spec import LEGS, TrialSpec
 from .events import Conflict, Event
 from .knobs import CONTROLLERS, PILOTS, PREDICTORS
+from .spec import TrialSpec
+from .supervision import ENGINE_LOST
+from console.recording.space import check_free_space
 
 __all__ = ["TrialLifecycle"]
 
@@ -37,32 +40,36 @@ class TrialLifecycle:
         predictor: str | None = None,
         leg: str | None = None,
         speed: float | None = None,
+        duration: float | None = None,
         source: str = "api",
     ) -> dict:
         """Start a trial; raises Conflict if one is running or a fault is latched, ParameterError on bad names.
 
-        ``leg`` ("1dof" or "two-link", default: the console's) picks the leg; the
-        two-link leg walks with the gait pilot at ``speed`` (m/s, default: the
-        simulation knob ``speed``, which this sets).
+        ``leg`` (a leg of the registry, default: the console's) picks the leg; a
+        walking leg (two-link, bilateral) walks with the gait pilot at ``speed``
+        (m/s, default: the simulation knob ``speed``, which this sets).  ``duration``
+        (s, default ``Runtime.expected_trial_s``) is the trial's expected length: a
+        recorded trial is refused (Conflict) when the recordings disk has less free
+        space than that length needs (:func:`console.recording.space.check_free_space`).
         """
         leg = leg or self.leg
-        if leg not in LEGS:
-            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
+        desc = leg_spec(leg)  # ParameterError names the registered legs
+        walking = desc.n_joints > 1
         controller = controller or self.controller
-        if leg == "two-link":
-            if pilot not in (None, "gait"):
-                raise ParameterError("pilot", pilot, "'gait' for the two-link leg")
-            pilot = "gait"
+        if walking:
+            if pilot not in (None, *desc.pilots):
+                raise ParameterError("pilot", pilot, " or ".join(map(repr, desc.pilots)) + f" for the {leg} leg")
+            pilot = pilot or desc.pilots[0]
         else:
             pilot = pilot or self.pilot
         predictor = predictor or self.predictor
         plant = plant or self.plant
         if controller not in CONTROLLERS:
             raise ParameterError("controller", controller, "one of " + ", ".join(map(repr, CONTROLLERS)))
-        if leg == "1dof" and pilot not in PILOTS:
+        if not walking and pilot not in PILOTS:
             raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, PILOTS)))
-        if leg == "two-link" and plant != "sim":
-            raise ParameterError("leg", leg, "'1dof' with this plant (the two-link leg is simulated only)")
+        if walking and plant != "sim":
+            raise ParameterError("leg", leg, f"'1dof' with this plant (the {leg} leg is simulated only)")
         if predictor not in PREDICTORS:
             raise ParameterError("predictor", predictor, "one of " + ", ".join(map(repr, PREDICTORS)))
         if plant != self.plant:
@@ -71,8 +78,12 @@ class TrialLifecycle:
             if self._trial is not None:
                 raise Conflict(f"trial {self._trial['id']} is running: stop it first")
             fault = self.fault
+            if fault == ENGINE_LOST:
+                raise Conflict(f"fault {fault!r} is latched ({self.fault_detail}): restart the engine (POST /api/engine/restart)")
             if fault is not None:
                 raise Conflict(f"fault {fault!r} is latched: reset it first")
+            if self.record:
+                check_free_space(self.recordings, leg=leg, rate=self.rate, duration=self.expected_trial_s if duration is None else duration)
             if speed is not None and float(speed) != self.sim.current.speed:
                 self.sim.update(source, speed=float(speed))  # validated; an event, logged below in the recording
             no = self._trial_no + 1
@@ -102,7 +113,7 @@ class TrialLifecycle:
                 "predictor": predictor,
                 "plant": plant,
                 "leg": leg,
-                "preset": self.preset if plant == "sim" and leg == "1dof" else None,
+                "preset": self.preset if plant == "sim" and not walking else None,
                 "started": time.time(),
                 "rate": self.rate,
                 "recording": None,
@@ -116,7 +127,7 @@ class TrialLifecycle:
                 rec, self._recorder = self._recorder, None
                 self._trial = None
                 if rec is not None:
-                    rec.close("trial did not start")
+                    rec.close("trial did not start", timeout=0.8)
                     try:
                         rec.path.unlink()
                     except OSError:
@@ -124,9 +135,9 @@ class TrialLifecycle:
                 raise Conflict(str(exc)) from exc
             self._trial_no = no
             self.controller, self.predictor = controller, predictor
-            if leg == "1dof":
+            if not walking:
                 self.pilot = pilot
-            walk = f" at {self.sim.current.speed:g} m/s" if leg == "two-link" else ""
+            walk = f" at {self.sim.current.speed:g} m/s" if walking else ""
             self._emit(Event(time.time(), "trial", source, f"trial {trial_id} started ({controller}, {leg} leg, {pilot} pilot{walk}, {plant})", {"id": trial_id, "leg": leg}))
             return dict(self._trial)
 
@@ -137,12 +148,13 @@ class TrialLifecycle:
         meta["gains"] = self.gains.current.to_dict()
         meta["sim"] = self.sim.current.to_dict()
         meta["leg_kind"] = meta.get("leg", "1dof")
-        if meta["leg_kind"] == "two-link":
+        desc = leg_spec(meta["leg_kind"])
+        meta["joints"] = list(desc.joints)
+        if desc.n_joints > 1:
             from sim.gait import GaitParams
-            from sim.two_link import TwoLinkParams
 
             s = self.sim.current
-            meta["leg"] = TwoLinkParams().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
+            meta["leg"] = desc.default_params().replace(k_c=s.k_c, k_b=s.k_b).to_dict()
             meta["sensors"] = "ideal (docs/HUALEX.md)"
             meta["pilot_params"] = GaitParams(speed=s.speed).to_dict()
             meta["model_error"] = s.model_error
@@ -169,7 +181,15 @@ class TrialLifecycle:
             from sim.rig_like import preset as _preset
 
             leg_length = _preset(self.preset)[0].length
-        rec = TrialRecorder(path, trial_id=stem, meta=self._trial_meta(), dt=self.dt, leg_length=leg_length, leg=t.get("leg", "1dof"))
+        rec = TrialRecorder(
+            path,
+            trial_id=stem,
+            meta=self._trial_meta(),
+            dt=self.dt,
+            leg_length=leg_length,
+            leg=t.get("leg", "1dof"),
+            on_failure=lambda reason, rid=stem: self._on_recording_failed(rid, reason),
+        )
         rec.log_initial_gains({**self.gains.current.to_dict(), **self.sim.current.to_dict()}, t=self._latest_t())
         self._rec_trial = t["number"]
         self._recorder = rec
@@ -180,31 +200,47 @@ class TrialLifecycle:
         last = self.history.last(1)
         return float(last["t"][0]) if len(last) else 0.0
 
+    def _on_recording_failed(self, rid: str, reason: str) -> None:
+        """The writer thread could not write recording ``rid`` (disk full, I/O error): say so; control goes on."""
+        self._emit(Event(time.time(), "recording_failed", "recorder", f"recording {rid} failed: {reason}; the trial goes on unrecorded", {"id": rid, "reason": reason}))
+
     def stop_trial(self, *, source: str = "api") -> dict:
-        """Stop the running trial; the recording is completed and closed.  Conflict if none runs."""
+        """Stop the running trial; the recording is completed and closed (within ~1 s whatever the disk does).
+
+        Conflict if none runs.  ``source`` is also the trial's ``stop_reason``
+        (``"engine_lost"`` when the supervisor stops it).
+        """
         with self._lock:
             if self._trial is None:
                 raise Conflict("no trial is running")
-            try:
-                reply = self.client.call("stop_trial", timeout=5.0)
-            except CommandError as exc:
-                reply = {"ticks": None, "error": str(exc)}
+            reply: dict = {"ticks": None}
+            if self._engine_lost is None:
+                try:
+                    reply = self.client.call("stop_trial", timeout=2.0)
+                except CommandError as exc:
+                    reply = {"ticks": None, "error": str(exc)}
             ticks = reply.get("ticks")
             rec_summary = None
             if self._recorder is not None:
-                # let the pump drain the ring up to the engine's last tick
-                deadline = time.monotonic() + 2.0
-                while ticks and time.monotonic() < deadline:
-                    if self._recorder.last_tick is not None and self._recorder.last_tick >= ticks - 1:
+                # let the pump drain the ring up to the engine's last tick (bounded: Stop answers within ~1 s)
+                deadline = time.monotonic() + 0.3
+                end = self.ring.written if self.ring is not None else 0
+                while time.monotonic() < deadline:
+                    last = self._recorder.last_tick
+                    if (ticks and last is not None and last >= ticks - 1) or (not ticks and self.pumped >= end):
                         break
                     time.sleep(0.005)
                 rec, self._recorder = self._recorder, None
-                rec_summary = rec.close(f"stopped by {source}")
+                rec_summary = rec.close(f"stopped by {source}", timeout=0.6)
+            if ticks is None:  # the engine did not answer: the last tick of this trial that reached the console
+                last = self.history.last(1)
+                if len(last) and int(last["trial"][0]) == self._trial["number"]:
+                    ticks = int(last["tick"][0]) + 1
             trial = dict(self._trial)
-            trial.update(stopped=time.time(), ticks=ticks, recording_summary=rec_summary)
+            trial.update(stopped=time.time(), ticks=ticks, stop_reason=source, recording_summary=rec_summary)
             self._last_trial = trial
             self._trial = None
-            self._emit(Event(time.time(), "trial", source, f"trial {trial['id']} stopped after {ticks} ticks", {"id": trial["id"], "summary": rec_summary}))
+            self._emit(Event(time.time(), "trial", source, f"trial {trial['id']} stopped ({source}) after {ticks} ticks", {"id": trial["id"], "summary": rec_summary, "reason": source}))
             return trial
 
     @property
@@ -219,10 +255,8 @@ class TrialLifecycle:
 
     def set_leg(self, leg: str, *, source: str = "api") -> None:
         """The default leg of the next trial (not while a trial runs)."""
-        if leg not in LEGS:
-            raise ParameterError("leg", leg, "one of " + ", ".join(map(repr, LEGS)))
-        if leg == "two-link" and self.plant != "sim":
-            raise ParameterError("leg", leg, "'1dof' with this plant (the two-link leg is simulated only)")
+        if leg_spec(leg).n_joints > 1 and self.plant != "sim":
+            raise ParameterError("leg", leg, f"'1dof' with this plant (the {leg} leg is simulated only)")
         self.leg = leg
 
     def set_controller(self, mode: str, *, source: str = "api") -> None:
@@ -254,7 +288,7 @@ class TrialLifecycle:
                     self._open_recorder()
                 elif not on and self._recorder is not None:
                     rec, self._recorder = self._recorder, None
-                    rec.close(f"recording switched off by {source}")
+                    rec.close(f"recording switched off by {source}", timeout=0.8)
                     self._trial["recording"] = None
             self._emit(Event(time.time(), "record", source, "recording on" if on else "recording off"))
 
