@@ -15,6 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from console.live.runtime import Runtime
+from console.security import Security
 from console.web.api import create_app
 
 pytestmark = pytest.mark.slow
@@ -47,7 +48,8 @@ def _wait(cond, timeout: float = 20.0, what: str = "condition"):
 
 
 def test_engine_killed_mid_trial(tmp_path):
-    with Runtime(recordings=tmp_path / "rec", rate=1000.0) as rt, TestClient(create_app(rt)) as api:
+    sec = Security.create(ports=(8000,))
+    with Runtime(recordings=tmp_path / "rec", rate=1000.0) as rt, TestClient(create_app(rt, security=sec), base_url="http://127.0.0.1:8000", headers=sec.bearer()) as api:
         r = api.post("/api/trials", json={"controller": "mip", "duration": 30})
         assert r.status_code == 201, r.text
         first = r.json()
@@ -55,7 +57,7 @@ def test_engine_killed_mid_trial(tmp_path):
         assert api.put("/api/gains", json={"k_s": 120.0}).status_code == 200
         pid = rt.engine_pid
         assert api.get("/api/status").json()["engine_pid"] == pid
-        with api.websocket_connect("/api/telemetry?rate=20") as ws:
+        with api.websocket_connect("ws://127.0.0.1:8000/api/telemetry?rate=20") as ws:
             assert ws.receive_json()["type"] == "hello"
             t_kill = time.time()
             os.kill(pid, signal.SIGKILL)

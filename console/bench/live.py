@@ -179,6 +179,7 @@ def run_live(args) -> dict:
     from playwright.sync_api import sync_playwright
 
     from console.live.runtime import Runtime
+    from console.security import Security
     from console.web.api import ApiServerThread, create_app
     from console.web.view import ConsoleView
 
@@ -202,8 +203,9 @@ def run_live(args) -> dict:
             from console.catalog import attach
 
             link = attach(rt, path=Path(rec_dir) / "bench-catalog.sqlite")
-        view = ConsoleView(rt, port=_free_port(), catalog=link).start()
-        app = create_app(rt)
+        sec = Security.create()  # the console as served: tokens on, the page signs in with ?token=
+        view = ConsoleView(rt, port=_free_port(), catalog=link, security=sec).start()
+        app = create_app(rt, security=sec)
         app.state.catalog = link
         api = ApiServerThread(app, port=_free_port()).start()
         out["realtime"] = {"policy": rt.engine_info.get("rt"), "detail": rt.engine_info.get("rt_detail")}
@@ -211,14 +213,14 @@ def run_live(args) -> dict:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
             page = ctx.new_page()
             t0 = time.monotonic()
-            page.goto(view.url)
+            page.goto(sec.url(view.url + "/"))
             if browser_nice is not None:
                 out["browser_nice"] = {"nice": browser_nice, "processes": _renice_browser(profile, browser_nice)}
             label = page.locator("label", has_text="k_s (N·m/rad)").first
             label.wait_for(timeout=60_000)
             out["browser_load_s"] = time.monotonic() - t0
             sid = label.get_attribute("for")
-            ws = _WsClient(f"ws://127.0.0.1:{api.port}/api/telemetry?rate=50").start()
+            ws = _WsClient(sec.url(f"ws://127.0.0.1:{api.port}/api/telemetry?rate=50")).start()
             time.sleep(1.0)  # page settled, WS connected
             trial = rt.start_trial(controller="mip", leg=leg, source="bench")
             t_start = time.monotonic()

@@ -6,7 +6,7 @@ import math
 from typing import Annotated, Optional
 
 import numpy as np
-from fastapi import APIRouter, Depends, HTTPException, Query, status
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, status
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.requests import HTTPConnection
@@ -79,9 +79,11 @@ safety_router = APIRouter(tags=["safety"])
 recordings_router = APIRouter(tags=["recordings"])
 
 
-@status_router.get("/status", summary="Engine, loop timing, fault, trial and recording state")
-def get_status(rt: RT) -> dict:
-    return _clean(rt.status())
+@status_router.get("/status", summary="Engine, loop timing, fault, trial and recording state; tau_cmd: the newest commanded torque [N·m]; control: who holds it")
+def get_status(rt: RT, request: Request) -> dict:
+    last = rt.history.last(1)
+    tau_cmd = float(last["tau_cmd"][0]) if len(last) else None
+    return _clean({**rt.status(), "tau_cmd": tau_cmd, "control": request.app.state.security.lease.status()})
 
 
 @status_router.get("/events", summary="Recent events (gain changes, marks, faults, trials)")
@@ -136,6 +138,11 @@ def get_gain_schema() -> dict:
 
 @trials_router.post("/trials", status_code=201, summary="Start a trial (controller, plant, pilot, leg, walking speed)")
 def post_trial(rt: RT, body: TrialStart) -> dict:
+    leg = body.leg or rt.leg
+    if body.leg is None and body.pilot is not None and (body.pilot == "gait") != (leg == "two-link"):
+        raise HTTPException(409, f"pilot {body.pilot!r} does not fit this console's {leg} leg: give leg too ('gait' walks the two-link leg, 'sine' and 'multi' drive the 1dof leg)")
+    if leg == "two-link" and rt.plant != "sim":
+        raise HTTPException(409, f"the two-link leg is simulated only; this console drives {rt.plant!r}")
     try:
         return _clean(rt.start_trial(**body.model_dump(exclude_none=True), source="api"))
     except Conflict as exc:

@@ -34,6 +34,10 @@ from sim.legs import leg_spec
 
 __all__ = ["ConsoleView"]
 
+from console.security import Security
+
+from ._view_access import ViewAccess
+from ._view_safety import LargeChangeGuard, ViewSafety
 WALKING_LEGS = tuple(spec for spec in _REGISTRY.values() if spec.n_joints > 1)
 """The legs drawn from their URDF chains (every multi-joint leg of the registry)."""
 
@@ -47,7 +51,7 @@ from ._view_style import (
 )
 
 
-class ConsoleView(ViewFrames):
+class ConsoleView(ViewFrames, ViewAccess, ViewSafety):
     """The operator's browser view, served by viser on ``host:port``.
 
     Args:
@@ -56,13 +60,19 @@ class ConsoleView(ViewFrames):
         port: viser port.
         fps: scene update rate (Hz); the plots update at ~5 Hz, the status at ~4 Hz.
         window: seconds shown in the plots.
+        security: tokens, allowlists and control lease shared with the API (console.security);
+            default: new random tokens (no browser can connect: closed until configured).
+        confirm_factor: a slider change larger than this factor (or from / to 0) asks for confirmation.
     """
 
-    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, catalog=None) -> None:
+    def __init__(self, runtime: Runtime, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 20.0, window: float = 10.0, catalog=None, security: Security | None = None, confirm_factor: float = 2.0) -> None:
         self.rt = runtime
         self.catalog = catalog
         """The console's :class:`console.catalog.CatalogLink` (presets, warm/cold predictor), or None."""
         self.catalog_gui = None
+        self._init_access(security, host)
+        self.large_change = LargeChangeGuard(confirm_factor)
+        """Slider changes above ``confirm_factor`` x ask for confirmation."""
         self.host, self.port = host, port
         self.fps = fps
         self.window = window
@@ -96,7 +106,7 @@ class ConsoleView(ViewFrames):
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> "ConsoleView":
-        self.server = viser.ViserServer(host=self.host, port=self.port, label="mipexo", verbose=False)
+        self.server = self._serve()
         self.port = self.server.get_port()
         self._build_scene()
         self._build_gui()
@@ -116,7 +126,8 @@ class ConsoleView(ViewFrames):
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        """The view's address, without the token (``security.url(view.url + "/")`` adds it)."""
+        return f"{self.security.scheme}://{self.host}:{self.port}"
 
     # -- scene -----------------------------------------------------------------
     def _build_scene(self) -> None:
@@ -174,6 +185,7 @@ class ConsoleView(ViewFrames):
         gui = self.server.gui
         rt = self.rt
         gui.configure_theme(control_width="large", dark_mode=False)
+        self._add_safety_bar(gui)  # E-stop first, then the fault banner
         self.banner = gui.add_markdown("")
         """Faults the operator must see: engine_lost, recording_failed (cleared by an engine restart)."""
         self.status_md = gui.add_markdown("starting ...")
@@ -214,11 +226,11 @@ class ConsoleView(ViewFrames):
             self.start_btn = gui.add_button("Start trial", color="green")
             self.stop_btn = gui.add_button("Stop trial")
             self.record = gui.add_checkbox("Record", initial_value=rt.record, hint="write one .rrd per trial")
-            self.estop_btn = gui.add_button("E-stop", color="red", hint="zero torque, latched until reset")
             self.reset_btn = gui.add_button("Reset e-stop", hint="clear the fault latch (no trial running)")
             self.restart_btn = gui.add_button("Restart engine", color="orange", hint="after engine_lost: a fresh engine, idle, no fault")
             self.note = gui.add_text("Note", initial_value="")
             self.mark_btn = gui.add_button("Mark event")
+            self._add_access_gui(gui)
         with gui.add_folder("Gains"):
             for name, md in spec(Gains):
                 if md.get("live"):
@@ -263,6 +275,7 @@ class ConsoleView(ViewFrames):
         def _(event) -> None:
             if event.client is None:  # set by the view itself (a change from elsewhere)
                 return
+            self._who(event)
             v = round(float(sl.value), 6)
             if rt.sim.current.speed == v:
                 return
@@ -317,8 +330,15 @@ class ConsoleView(ViewFrames):
         def _(event, name=name, store=store, sl=sl) -> None:
             if event.client is None:  # set by the view itself (a change from elsewhere)
                 return
+            self._who(event)
             v = float(sl.value)
-            if getattr(store.current, name) == v:
+            old = float(getattr(store.current, name))
+            if old == v:
+                return
+            ask = self.large_change.check(event.client_id, name, old, v, hi - lo)
+            if ask is not None:  # held: undo in the browser, ask once
+                sl.value = old
+                event.client.add_notification("confirm", ask, auto_close_seconds=8.0, color="orange")
                 return
             try:
                 self.rt.require_engine()  # not while the engine is gone: a slider that moves must act
@@ -326,10 +346,6 @@ class ConsoleView(ViewFrames):
             except (ParameterError, Conflict) as exc:
                 self._say(f"**rejected:** {exc}")
                 sl.value = float(getattr(store.current, name))
-
-    @staticmethod
-    def _who(event) -> str:
-        return "viser" if event is None or event.client is None else f"viser:{event.client_id}"
 
     def _guard(self, fn) -> None:
         try:
@@ -375,6 +391,8 @@ class ConsoleView(ViewFrames):
             self.leg.value = self.rt.active_leg if self.rt.plant == "sim" else "1dof"
         elif ev.kind == "record":
             self.record.value = self.rt.record
+        elif ev.kind == "control":
+            self._announce_control(ev.text)
         if ev.kind == "recording_failed" or ev.data.get("fault") == "engine_lost":
             what = "ENGINE LOST" if ev.kind == "fault" else "RECORDING FAILED"
             self.banner.content = f"<div style='background:#d62728;color:white;padding:6px'><b>{what}</b>: {ev.text}</div>"
