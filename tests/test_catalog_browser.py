@@ -1,7 +1,7 @@
 """Browser test of the Trials page (Playwright + Debian Chromium, headless), served by the console itself:
 it lists the catalogue's trials, filters them by subject and controller, sorts by a metric, saves notes,
 compares two trials (overlays aligned by gait cycle, metric table) and opens one in the Rerun web viewer.
-The viser view saves a gain preset from its Presets folder."""
+The viser view saves a gain preset from its Presets folder and starts a trial warm from it."""
 
 from __future__ import annotations
 
@@ -216,12 +216,12 @@ def test_view_saves_a_gain_preset(console, browser):
 def test_view_starts_a_trial_warm_from_the_offer(console, browser):
     """The Presets folder's Warm start box: the view's Start then asks for the offer (S01's MIP trial)."""
     rt, view, api, link, ids = console
-    s01 = [s for s in httpx.get(api.url + "/api/sessions").json() if s["subject"] == "S01"][0]
-    httpx.put(api.url + "/api/sessions/active", json={"session": s01["id"]}).raise_for_status()
-    offer = httpx.get(api.url + "/api/trials/warm-start", params={"leg": "1dof", "pilot": "sine"}).json()
+    s01 = [s for s in HTTP.get(api.url + "/api/sessions").json() if s["subject"] == "S01"][0]
+    HTTP.put(api.url + "/api/sessions/active", json={"session": s01["id"]}).raise_for_status()
+    offer = HTTP.get(api.url + "/api/trials/warm-start", params={"leg": "1dof", "pilot": "sine"}).json()
     assert offer["trial_id"] == ids["mip"]
     pg = browser.new_page()
-    pg.goto(view.url)
+    pg.goto(view.security.url(view.url + "/"))
     pg.get_by_text("Warm start").first.wait_for(timeout=60_000)
     pg.get_by_text(f"warm start offered (trial {ids['mip']})").first.wait_for(timeout=10_000)
     pg.locator("xpath=//label[text()='Warm start']/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input").click()

@@ -26,6 +26,7 @@ from console.catalog import attach
 from console.live._warm import check_warm_state, predictor_meta
 from console.live.runtime import Runtime
 from console.live.spec import TrialSpec
+from console.security import Security
 from console.web.api import create_app
 
 pytestmark = pytest.mark.slow
@@ -62,9 +63,10 @@ def warm(tmp_path_factory):
     out: dict = {"rec": rec}
     with Runtime(recordings=rec) as rt:
         link = attach(rt)
-        app = create_app(rt)
+        sec = Security.create(ports=(8000,))
+        app = create_app(rt, security=sec)
         app.state.catalog = link
-        api = TestClient(app)
+        api = TestClient(app, base_url="http://127.0.0.1:8000", headers=sec.bearer())
         assert api.post("/api/subjects", json={"code": "S01"}).status_code == 201
         assert api.post("/api/sessions", json={"subject": "S01", "operator": "test"}).status_code == 201
         out["offer_before"] = api.get("/api/trials/warm-start", params={"leg": "1dof", "pilot": "sine"}).json()

@@ -289,8 +289,7 @@ class ConsoleView(ViewFrames, ViewAccess, ViewSafety):
         leg = self.leg.value
         if leg_spec(leg).n_joints > 1:
             return {"controller": self.controller.value, "leg": leg}
-        warm = self.catalog_gui.warm_start() if self.catalog_gui is not None else None  # the Presets folder's Warm start box
-        return {"controller": self.controller.value, "pilot": self.pilot.value, "leg": leg, "warm_start": warm}
+        return {"controller": self.controller.value, "pilot": self.pilot.value, "leg": leg, "warm_start": self.catalog_gui.warm_start() if self.catalog_gui else None}  # the Presets folder's Warm start box
 
     def _show_leg(self, leg: str) -> None:
         """Show one leg with its plots; hide the others."""
