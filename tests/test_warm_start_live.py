@@ -6,7 +6,7 @@ engine hands over the robust predictor's state, the console writes it beside the
 .rrd as ``<trial_id>.warm.json`` and the catalogue files it (``warm_start``).  Then
 a MIP trial started warm from the catalogue's offer and a cold one, same subject,
 leg and pilot: the warm one tracks the pilot better in its first two gait cycles.
-A state of another pilot or leg is refused with a 422 that names the field.
+A state of another pilot or leg is refused with a 409 that names the field (as a 422 does).
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ def test_stop_of_a_mip_trial_files_its_predictor_state(warm):
 def test_the_catalogue_offers_it_and_the_warm_trial_says_so(warm):
     assert warm["offer_before"] is None
     r = warm["refused_offer_before"]
-    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "warm_start"]
+    assert r.status_code == 409 and r.json()["detail"][0]["loc"] == ["body", "warm_start"]
     assert "has none on the 1dof leg" in r.json()["detail"][0]["msg"]
     learn_id = warm["learn"][1]["id"]
     assert warm["offer"]["trial_id"] == learn_id
@@ -140,7 +140,7 @@ def test_warm_start_beats_a_cold_start_in_the_first_two_gait_cycles(warm):
 
 
 def _field(r) -> str:
-    assert r.status_code == 422, r.text
+    assert r.status_code == 409, r.text  # the stored state does not fit: a conflict, named like a 422
     d = r.json()["detail"][0]
     assert d["loc"] == ["body", "warm_start"]
     return d["ctx"]["field"]

@@ -111,7 +111,7 @@ class TrialStart(BaseModel):
     predictor: Optional[Literal[PREDICTORS]] = Field(None, description="interaction predictor: robust (the 1-DOF default), ilc (the walking legs' default) or paper (as printed)")  # type: ignore[valid-type]
     leg: Optional[Literal[LEG_NAMES]] = Field(None, description="which leg of the registry: " + ", ".join(LEG_NAMES) + " (default: the console's, `mipexo serve --leg`)")  # type: ignore[valid-type]
     duration: Optional[float] = Field(None, gt=0, description="expected length of the trial [s] (default: the console's, 120 s): a recorded trial is refused (409) when the recordings disk cannot hold that much")
-    warm_start: Optional[str] = Field(None, min_length=1, max_length=128, description="start the robust predictor from a learned state: a catalogue trial id, or `offer` (the one `GET /api/trials/warm-start` offers); a state of another subject, leg, pilot or preset is refused (422 naming the field, e.g. `warm_start.meta.pilot.amplitude`); omitted: cold start")
+    warm_start: Optional[str] = Field(None, min_length=1, max_length=128, description="start the robust predictor from a learned state: a catalogue trial id, or `offer` (the one `GET /api/trials/warm-start` offers); a state of another subject, leg, pilot or preset is refused (409, the detail naming the field as a 422 does, e.g. `warm_start.meta.pilot.amplitude`); omitted: cold start")
     speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))
 
     @field_validator("speed", mode="before")

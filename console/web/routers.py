@@ -38,10 +38,10 @@ def get_runtime(conn: HTTPConnection) -> Runtime:
 RT = Annotated[Runtime, Depends(get_runtime)]
 
 
-def _param_error(exc: ParameterError) -> JSONResponse:
+def _param_error(exc: ParameterError, status_code: int = 422) -> JSONResponse:
     name = "warm_start" if exc.field.startswith("warm_start") else exc.field.split(".")[-1]  # warm_start.meta.leg.k_c: the body's warm_start
     return JSONResponse(
-        status_code=422,
+        status_code=status_code,
         content=jsonable_encoder(
             {
                 "detail": [
@@ -147,6 +147,10 @@ def post_trial(rt: RT, body: TrialStart) -> dict:
         return _clean(rt.start_trial(**body.model_dump(exclude_none=True), source="api"))
     except Conflict as exc:
         raise HTTPException(409, str(exc)) from None
+    except ParameterError as exc:  # a warm start that does not fit is the catalogue's state, not the body's: 409, naming the field
+        if exc.field.startswith("warm_start"):
+            return _param_error(exc, 409)
+        raise
 
 
 @trials_router.get("/trials/current", summary="The running trial")
