@@ -2,7 +2,8 @@
 
 Every operation of the OpenAPI is called with generated valid and invalid
 requests, authenticated as the operator; each response must be documented
-(status code, content type, schema) and a server error is a failure.  Bounded
+(status code, content type, schema) and a server error is a failure.  The
+trial catalogue's operations are included (attached as `mipexo serve` does).  Bounded
 (``max_examples`` per operation) so the suite stays quick.
 """
 
@@ -36,21 +37,12 @@ def contract(tmp_path_factory):
     rt.close()
 
 
-CATALOGUE = re.compile(r"^/api/(catalog|subjects|sessions|presets)\b|^/api/trials/(compare|warm-start|\{trial_id\})")
-
-
-def _catalogue(ctx) -> bool:
-    """The trial catalogue's own operations (console/catalog, landed beside this test): not yet contract-clean."""
-    op = ctx.operation
-    return bool(CATALOGUE.match(op.path)) or (op.path == "/api/trials" and op.method.upper() == "GET")
-
-
 @pytest.fixture(scope="module")
 def api_schema(contract):
     return contract[0]
 
 
-schema = schemathesis.pytest.from_fixture("api_schema").exclude(func=_catalogue)
+schema = schemathesis.pytest.from_fixture("api_schema")
 
 
 @schema.parametrize()
@@ -107,8 +99,6 @@ def test_allow_header_lists_every_method_of_the_path(client):
 
 
 def test_docs_and_redoc_are_served_from_local_assets(client):
-    import re
-
     for page, assets in (("/docs", ("swagger-ui-bundle.js", "swagger-ui.css")), ("/redoc", ("redoc.standalone.js",))):
         html = client.get(page).text
         srcs = re.findall(r'(?:src|href)="([^"]+)"', html) + re.findall(r"url: '([^']+)'", html)

@@ -99,7 +99,7 @@ def test_locked_catalogue_is_a_clear_error(tmp_path):
 def test_subjects_sessions_and_their_checks(cat):
     s = cat.add_subject("S01", name="", mass_kg=72.5, thigh_m=0.45)
     assert s["code"] == "S01" and s["mass_kg"] == 72.5 and s["height_m"] is None
-    with pytest.raises(ParameterError, match=r"Subject.mass_kg = 0 is not allowed: must be a finite number in \(0, 400\) kg"):
+    with pytest.raises(ParameterError, match=r"Subject.mass_kg = 0 is not allowed: must be a finite number in \[1, 400\) kg"):
         cat.add_subject("S02", mass_kg=0)
     with pytest.raises(ParameterError, match="Subject.code"):
         cat.add_subject("S01")

@@ -11,20 +11,28 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Optional
 
+import datetime
+from typing import Annotated
+
 from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import Path as FastApiPath
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool
 from starlette.requests import HTTPConnection
 
 from backend.gains import Gains
 
 from ..web.models import model_from_params
 from ..web.routers import _clean
-from ._store import TRIAL_SORT_KEYS, CatalogError
+from ._store import SUBJECT_FIELDS, TRIAL_SORT_KEYS, CatalogError
 
 __all__ = ["router", "get_link"]
 
-router = APIRouter(prefix="/api")
+router = APIRouter(
+    prefix="/api",
+    # every route looks something up by reference (a subject, session, trial, preset or file): _guard's 404
+    responses={404: {"description": "no such subject, session, trial, preset or file"}},
+)
 
 PresetGains = model_from_params(Gains, "PresetGains")
 
@@ -55,28 +63,46 @@ def _guard(fn):
         raise HTTPException(503, str(exc)) from None
 
 
+def _iso_date(v: str) -> str:
+    try:
+        ok = len(v) == 10 and datetime.date.fromisoformat(v).isoformat() == v
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ValueError("must be a calendar date YYYY-MM-DD")
+    return v
+
+
+ROW_ID_MAX = 2**53 - 1
+RowId = Annotated[int, FastApiPath(ge=1, le=ROW_ID_MAX, description="row id")]
+"""A catalogue row id: an integer that JSON and SQLite both hold exactly (a larger one is a 422, not an overflow)."""
+
+IsoDate = Annotated[str, Field(json_schema_extra={"format": "date"}), AfterValidator(_iso_date)]
+"""A calendar date as ``YYYY-MM-DD`` (the schema says ``format: date``; "0" or 2023-02-30 is a 422)."""
+
+
 # -- models ---------------------------------------------------------------------------
 class SubjectIn(BaseModel):
     """A subject: a lab code and, where known, body mass and segment lengths (no other personal data)."""
 
     model_config = ConfigDict(extra="forbid")
-    code: str = Field(..., min_length=1, max_length=64, description="lab code, e.g. S07")
+    code: str = Field(..., min_length=1, max_length=64, pattern=r"\S", description="lab code, e.g. S07 (not only blanks)")
     name: Optional[str] = Field(None, max_length=128, description="optional; leave empty for pseudonymous studies")
     notes: str = Field("", max_length=2000)
-    mass_kg: Optional[float] = Field(None, gt=0, lt=400, description="body mass [kg]")
-    height_m: Optional[float] = Field(None, gt=0, lt=2.6, description="body height [m]")
-    thigh_m: Optional[float] = Field(None, gt=0, lt=1.0, description="thigh length [m]")
-    shank_m: Optional[float] = Field(None, gt=0, lt=1.0, description="shank length [m]")
+    mass_kg: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["mass_kg"][0], lt=SUBJECT_FIELDS["mass_kg"][1], description="body mass [kg], 1-400")
+    height_m: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["height_m"][0], lt=SUBJECT_FIELDS["height_m"][1], description="body height [m], 0.3-2.6")
+    thigh_m: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["thigh_m"][0], lt=SUBJECT_FIELDS["thigh_m"][1], description="thigh length [m], 0.05-1")
+    shank_m: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["shank_m"][0], lt=SUBJECT_FIELDS["shank_m"][1], description="shank length [m], 0.05-1")
 
 
 class SubjectPatch(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: Optional[str] = Field(None, max_length=128)
     notes: Optional[str] = Field(None, max_length=2000)
-    mass_kg: Optional[float] = Field(None, gt=0, lt=400)
-    height_m: Optional[float] = Field(None, gt=0, lt=2.6)
-    thigh_m: Optional[float] = Field(None, gt=0, lt=1.0)
-    shank_m: Optional[float] = Field(None, gt=0, lt=1.0)
+    mass_kg: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["mass_kg"][0], lt=SUBJECT_FIELDS["mass_kg"][1])
+    height_m: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["height_m"][0], lt=SUBJECT_FIELDS["height_m"][1])
+    thigh_m: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["thigh_m"][0], lt=SUBJECT_FIELDS["thigh_m"][1])
+    shank_m: Optional[float] = Field(None, strict=True, ge=SUBJECT_FIELDS["shank_m"][0], lt=SUBJECT_FIELDS["shank_m"][1])
 
 
 class SessionIn(BaseModel):
@@ -84,20 +110,20 @@ class SessionIn(BaseModel):
     subject: Optional[str] = Field(None, description="subject id or code")
     operator: str = Field("", max_length=128)
     notes: str = Field("", max_length=2000)
-    date: Optional[str] = Field(None, pattern=r"^\d{4}-\d{2}-\d{2}$", description="YYYY-MM-DD (default today)")
-    activate: bool = Field(True, description="file this console's next trials under the new session")
+    date: Optional[IsoDate] = Field(None, description="YYYY-MM-DD (default today)")
+    activate: StrictBool = Field(True, description="file this console's next trials under the new session")
 
 
 class SessionPatch(BaseModel):
     model_config = ConfigDict(extra="forbid")
     notes: Optional[str] = Field(None, max_length=2000)
     operator: Optional[str] = Field(None, max_length=128)
-    closed: Optional[bool] = None
+    closed: Optional[StrictBool] = None
 
 
 class ActiveSession(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    session: Optional[int] = Field(None, description="session id, or null: trials filed under no session")
+    session: Optional[int] = Field(None, ge=1, le=ROW_ID_MAX, description="session id, or null: trials filed under no session")
 
 
 class NotesIn(BaseModel):
@@ -128,10 +154,17 @@ def list_subjects(link: Link) -> list[dict]:
     return _guard(lambda: _cat(link).subjects())
 
 
-@router.post("/subjects", tags=["subjects"], status_code=201, summary="Add a subject")
+@router.post("/subjects", tags=["subjects"], status_code=201, summary="Add a subject", responses={409: {"description": "another subject has this code"}})
 def post_subject(link: Link, body: SubjectIn) -> dict:
     d = body.model_dump()
-    return _guard(lambda: _cat(link).add_subject(d.pop("code"), name=d.pop("name"), notes=d.pop("notes"), **d))
+    code = d.pop("code").strip()
+    try:
+        _cat(link).subject(code)
+    except KeyError:
+        pass
+    else:  # a state conflict, not a bad value
+        raise HTTPException(409, f"subject code {code!r} is taken: pick another (or PATCH /api/subjects/{code})")
+    return _guard(lambda: _cat(link).add_subject(code, name=d.pop("name"), notes=d.pop("notes"), **d))
 
 
 @router.get("/subjects/{ref}", tags=["subjects"], summary="One subject, by id or code")
@@ -163,13 +196,13 @@ def put_active_session(link: Link, body: ActiveSession) -> dict:
     return {"session": link.active_session}
 
 
-@router.get("/sessions/{session_id}", tags=["sessions"], summary="One session")
-def get_session(link: Link, session_id: int) -> dict:
+@router.get("/sessions/{session_id:int}", tags=["sessions"], summary="One session")
+def get_session(link: Link, session_id: RowId) -> dict:
     return _guard(lambda: _cat(link).session(session_id))
 
 
-@router.patch("/sessions/{session_id}", tags=["sessions"], summary="Notes, operator, close a session")
-def patch_session(link: Link, session_id: int, body: SessionPatch) -> dict:
+@router.patch("/sessions/{session_id:int}", tags=["sessions"], summary="Notes, operator, close a session")
+def patch_session(link: Link, session_id: RowId, body: SessionPatch) -> dict:
     return _guard(lambda: _cat(link).update_session(session_id, **body.model_dump(exclude_none=True)))
 
 
@@ -217,8 +250,8 @@ def delete_preset(link: Link, name: str, subject: Optional[str] = None) -> None:
 def list_trials(
     link: Link,
     subject: Optional[str] = None,
-    session: Optional[int] = None,
-    date: Optional[str] = Query(None, pattern=r"^\d{4}-\d{2}-\d{2}$"),
+    session: Optional[int] = Query(None, ge=1, le=ROW_ID_MAX),
+    date: Optional[IsoDate] = Query(None, description="YYYY-MM-DD"),
     controller: Optional[Literal["mip", "sac"]] = None,
     status: Optional[Literal["running", "done", "interrupted"]] = None,
     sort: Literal[TRIAL_SORT_KEYS] = "started",  # type: ignore[valid-type]
@@ -277,7 +310,7 @@ def get_trial_series(link: Link, trial_id: str, points: int = Query(800, ge=10, 
     response_class=FileResponse,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
-def get_trial_file(link: Link, trial_id: str, file_id: int):
+def get_trial_file(link: Link, trial_id: str, file_id: RowId):
     f = _guard(lambda: _cat(link).file(file_id))
     if f["trial_id"] != trial_id:
         raise HTTPException(404, f"file {file_id} is not a file of trial {trial_id!r}")

@@ -31,11 +31,11 @@ from ._schema import FILE_KINDS, TRIAL_STATUS, migrate
 __all__ = ["Catalog", "CatalogError", "SUBJECT_FIELDS", "TRIAL_SORT_KEYS", "file_digest"]
 
 SUBJECT_FIELDS = {
-    # name: (lo, hi, unit) -- open intervals
-    "mass_kg": (0.0, 400.0, "kg"),
-    "height_m": (0.0, 2.6, "m"),
-    "thigh_m": (0.0, 1.0, "m"),
-    "shank_m": (0.0, 1.0, "m"),
+    # name: (lo, hi, unit) -- [lo, hi): plausible human measures (a subnormal is no measurement); hi as the SQL CHECK
+    "mass_kg": (1.0, 400.0, "kg"),
+    "height_m": (0.3, 2.6, "m"),
+    "thigh_m": (0.05, 1.0, "m"),
+    "shank_m": (0.05, 1.0, "m"),
 }
 """The body measures a subject may carry (all optional, SI units)."""
 
@@ -192,8 +192,8 @@ class Catalog(PresetsMixin):
             if v is None:
                 continue
             lo, hi, unit = SUBJECT_FIELDS[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo < v < hi):
-                raise ParameterError(f"Subject.{k}", v, f"a finite number in ({lo:g}, {hi:g}) {unit}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v < hi):
+                raise ParameterError(f"Subject.{k}", v, f"a finite number in [{lo:g}, {hi:g}) {unit}")
             out[k] = float(v)
         return out
 

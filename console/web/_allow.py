@@ -19,6 +19,7 @@ __all__ = ["install_allow_header"]
 
 def install_allow_header(app: FastAPI) -> None:
     table: list[tuple[re.Pattern, set[str]]] | None = None
+    exact: dict[str, set[str]] = {}
 
     def methods_for(path: str) -> set[str]:
         nonlocal table
@@ -26,7 +27,12 @@ def install_allow_header(app: FastAPI) -> None:
             table = []
             for template, ops in app.openapi().get("paths", {}).items():
                 rx = re.compile("^" + re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template)) + "$")
-                table.append((rx, {m.upper() for m in ops if m in ("get", "put", "post", "delete", "patch", "head", "options")}))
+                ms = {m.upper() for m in ops if m in ("get", "put", "post", "delete", "patch", "head", "options")}
+                table.append((rx, ms))
+                if "{" not in template:
+                    exact[template] = ms
+        if path in exact:  # a literal path shadows the templates (/sessions/active, not /sessions/{id})
+            return exact[path]
         out: set[str] = set()
         for rx, ms in table:
             if rx.match(path):

@@ -92,9 +92,13 @@ _PILOT_FITS_LEG = {
             "if": {"properties": {"pilot": {"enum": ["gait"]}}, "required": ["pilot"]},
             "then": {"properties": {"leg": {"enum": [*(n for n in LEG_NAMES if n != "1dof"), None]}}},
         },
+        {  # the robust predictor is written for one joint (the walking legs: ilc or paper)
+            "if": {"properties": {"predictor": {"enum": ["robust"]}}, "required": ["predictor"]},
+            "then": {"properties": {"leg": {"enum": ["1dof", None]}}},
+        },
     ]
 }
-"""The pilot fits the leg: the registry's pilots drive the 1-DOF leg, gait the walking legs (422 otherwise)."""
+"""The pilot and the predictor fit the leg: the registry's pilots and the robust predictor are the 1-DOF leg's, gait the walking legs' (422 otherwise)."""
 
 
 class TrialStart(BaseModel):
@@ -110,7 +114,7 @@ class TrialStart(BaseModel):
     pilot: Optional[Literal[PILOTS + ("gait",)]] = Field(None, description="pilot trajectory (simulated plant): " + ", ".join(PILOTS) + " for the 1-DOF leg (`file`: the console's `--pilot-file`), gait (the default) for the walking legs")  # type: ignore[valid-type]
     predictor: Optional[Literal[PREDICTORS]] = Field(None, description="interaction predictor: robust (the 1-DOF default), ilc (the walking legs' default) or paper (as printed)")  # type: ignore[valid-type]
     leg: Optional[Literal[LEG_NAMES]] = Field(None, description="which leg of the registry: " + ", ".join(LEG_NAMES) + " (default: the console's, `mipexo serve --leg`)")  # type: ignore[valid-type]
-    duration: Optional[float] = Field(None, gt=0, description="expected length of the trial [s] (default: the console's, 120 s): a recorded trial is refused (409) when the recordings disk cannot hold that much")
+    duration: Optional[float] = Field(None, gt=0, le=86400.0, description="expected length of the trial [s], at most a day (default: the console's, 120 s): a recorded trial is refused (409) when the recordings disk cannot hold that much")
     speed: Optional[float] = Field(None, description="two-link leg: walking speed of the gait pilot [m/s] (sets the simulation knob `speed`); " + allowed_text(dict(spec(SimKnobs))["speed"]), json_schema_extra=_schema_extra(dict(spec(SimKnobs))["speed"]))
 
     @field_validator("speed", mode="before")
