@@ -321,36 +321,20 @@ class JointPredictor:
         return self.joints[0].cycles_learned
 
     def step(self, state: PlantState, dt: float, gains: Gains) -> Prediction:
-        th = np.asarray(state.theta, dtype=float)
+        # scalars joint by joint (no per-joint PlantState); the followers read the phase the leader just advanced
+        n = self.n
+        t, event = state.t, state.gait_event
+        xs, vs = _floats(state.theta, n), _floats(state.dtheta, n)
+        xhs, vhs, taus = _floats(state.theta_h, n), _floats(state.dtheta_h, n), _floats(state.tau_h, n)
         contact = state.contact
-        out = []
-        for i, j in enumerate(self.joints):  # the leader first: it advances the shared phase
-            sub = PlantState(
-                t=state.t,
-                theta=float(th[i]),
-                dtheta=float(state.dtheta[i]),
-                theta_h=_item(state.theta_h, i),
-                dtheta_h=_item(state.dtheta_h, i),
-                tau_h=_item(state.tau_h, i),
-                gait_event=state.gait_event,
-                stance=state.stance if contact is None else contact[i],
-                status=state.status,
-            )
-            out.append(j.step(sub, dt, gains))
-        lead = out[0]
-        return Prediction(
-            phi=lead.phi,
-            omega=lead.omega,
-            theta_hat=np.array([p.theta_hat for p in out]),
-            dtheta_hat=np.array([p.dtheta_hat for p in out]),
-            authority=np.array([p.authority for p in out]),
-        )
-
-
-def _item(v, i: int) -> float:
-    if isinstance(v, float):
-        return v
-    return float(v[i])
-
-
-
+        stances = (state.stance,) * n if contact is None else contact
+        leader = self.joints[0]
+        phi, th, dth, a = leader._tick(t, xs[0], vs[0], xhs[0], vhs[0], taus[0], event, stances[0], dt, gains)
+        hats, dhats, auths = [th], [dth], [a]
+        lead = (phi, leader.osc)
+        for i in range(1, n):
+            _, th, dth, a = self.joints[i]._tick(t, xs[i], vs[i], xhs[i], vhs[i], taus[i], event, stances[i], dt, gains, lead)
+            hats.append(th)
+            dhats.append(dth)
+            auths.append(a)
+        return Prediction(phi=phi, omega=leader.osc.omega, theta_hat=np.array(hats), dtheta_hat=np.array(dhats), authority=np.array(auths))

@@ -148,45 +148,58 @@ class DmpPredictor:
 
     # -- per tick ------------------------------------------------------------
     def step(self, state: PlantState, dt: float, gains: Gains) -> Prediction:
-        osc, dmp = self.osc, self.dmp
+        phi, th, dth, authority = self._tick(
+            state.t, state.theta, state.dtheta, state.theta_h, state.dtheta_h, state.tau_h, state.gait_event, state.stance, dt, gains
+        )
+        return Prediction(phi=phi, omega=self.osc.omega, theta_hat=th, dtheta_hat=dth, authority=authority)
+
+    def _tick(self, t, theta, dtheta, theta_h, dtheta_h, tau_h, event, stance, dt, gains, lead=None):
+        """One tick on scalars: (phi, theta_hat, dtheta_hat, authority).
+
+        ``lead``: ``(phi, oscillator)`` of the leader that advanced the shared
+        phase this tick already (a follower of :class:`~backend.control.joints.JointPredictor`,
+        whose own ``osc`` is a read-only view of that oscillator): the phase is
+        read, never advanced (the same numbers as through the view, without its hops).
+        """
+        dmp = self.dmp
         if self._pending is not None and self._pending.done():
             self._apply(self._pending.result())
             self._pending = None
-        event = state.gait_event
         if event:
-            self._on_gait_event(state.t, gains)
-        if not self._started:  # first tick: start on the pilot's heel strike, on the learned cycle
+            self._on_gait_event(t, gains)
+        osc = self.osc if lead is None else lead[1]
+        first = not self._started
+        if first:  # first tick: start on the pilot's heel strike, on the learned cycle
             self._started = True
-            osc.reset_phase(0.0)
             dmp.reset(self._target[0])
-            phi = 0.0
-            th, dth = dmp.step(phi, osc.z, osc.ku, 1e-9, osc.tau)
-        else:
-            if event:  # heel strike: the pilot is at phase 0 now
+        if first or event:  # heel strike: the pilot is at phase 0 now
+            if lead is None:
                 osc.reset_phase(0.0)
-                phi = 0.0
-            else:
-                phi = osc.step(dt)
-            th, dth = dmp.step(phi, osc.z, osc.ku, dt, osc.tau)
-        authority = self._gate(state, phi, dt) if self.params.mode == "ilc" else 1.0
-        if self.params.swing_only:
+            phi = 0.0
+        else:
+            phi = osc.step(dt) if lead is None else lead[0]
+        th, dth = dmp.step(phi, osc.z, osc.ku, 1e-9 if first else dt, osc.tau)
+        p = self.params
+        authority = self._gate_at(theta, dtheta, theta_h, dtheta_h, tau_h, phi, dt) if p.mode == "ilc" else 1.0
+        if p.swing_only:
             # the paper's MIP acts in swing: fade out in stance, back in at toe-off (never a step)
-            rate = dt / self.params.gate_recover if self.params.gate_recover > 0 else 1.0
+            rate = dt / p.gate_recover if p.gate_recover > 0 else 1.0
             w = self._swing_w
-            w = max(0.0, w - rate) if state.stance else min(1.0, w + rate)
+            w = max(0.0, w - rate) if stance else min(1.0, w + rate)
             self._swing_w = w
             authority = min(authority, w)  # recorded as applied, so learning stays consistent
-        self._record(state, th, authority)
-        return Prediction(phi=phi, omega=osc.omega, theta_hat=th, dtheta_hat=dth, authority=authority)
+        buf = self._buf
+        if len(buf) < self._cap:  # an over-long cycle is not learned from (see _on_gait_event)
+            buf.append((t, theta, dtheta, tau_h, theta_h, th, authority))
+        return phi, th, dth, authority
 
-    def _gate(self, state: PlantState, phi: float, dt: float) -> float:
+    def _gate_at(self, theta, dtheta, theta_h, dtheta_h, tau_h, phi: float, dt: float) -> float:
         p = self.params
         # the pilot now: theta + e, e from k_b e' + k_c e = tau_h (exact for tau_h held over dt)
         if p.error_source == "angle":
-            pos, vel = state.theta_h, state.dtheta_h
+            pos, vel = theta_h, dtheta_h
             ok = not (math.isnan(pos) or math.isnan(vel))
         else:
-            tau_h = state.tau_h
             ok = not math.isnan(tau_h)
             if ok:
                 kc, kb = p.k_c_hat, p.k_b_hat
@@ -195,7 +208,7 @@ class DmpPredictor:
                 decay = math.exp(-kc / kb * dt) if kb > 0 else 0.0
                 self._e_hat = self._e_hat * decay + (1.0 - decay) * tau_h / kc
                 de = (tau_h - kc * self._e_hat) / kb if kb > 0 else 0.0
-                pos, vel = state.theta + self._e_hat, state.dtheta + de
+                pos, vel = theta + self._e_hat, dtheta + de
         if not ok or not p.gate:
             return self._authority if not p.gate else 0.0
         if self._hold:
@@ -219,11 +232,6 @@ class DmpPredictor:
             rec = p.gate_recover
             self._authority = 1.0 if rec <= 0 else min(1.0, self._authority + dt / rec)
         return self._authority
-
-    def _record(self, state: PlantState, th: float, authority: float) -> None:
-        buf = self._buf
-        if len(buf) < self._cap:  # an over-long cycle is not learned from (see _on_gait_event)
-            buf.append((state.t, state.theta, state.dtheta, state.tau_h, state.theta_h, th, authority))
 
     # -- per gait cycle --------------------------------------------------------
     def _on_gait_event(self, t: float, gains: Gains) -> None:
