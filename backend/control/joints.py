@@ -20,6 +20,7 @@ strike are shared exactly.
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -31,7 +32,7 @@ from .dmp import DmpParams
 from .mip import BlendedController, ModeBlend
 from .predictor import DmpPredictor, PredictorParams
 from .sac import AccelEstimator, AccelParams
-from .two_link_model import HIP_OFFSET, TwoLinkParams, _terms, joint_terms
+from .two_link_model import HIP_OFFSET, TwoLinkParams, _consts, joint_terms
 
 __all__ = ["JointController", "JointPredictor", "SharedPhase", "ChainModel", "sac_torque", "terms"]
 
@@ -77,6 +78,8 @@ def _links(model) -> tuple:
 
 def _floats(v, n: int) -> list:
     """Per-joint Python floats of a joint quantity (an array, a sequence, or one value for every joint)."""
+    if type(v) is np.ndarray:
+        return v.tolist()
     if isinstance(v, (int, float)):
         return [float(v)] * n
     return v.tolist() if isinstance(v, np.ndarray) else [float(a) for a in v]
@@ -145,6 +148,8 @@ class JointController(BlendedController):
         self._B = None if plant is None else _friction(plant)
         self.blend = ModeBlend(mode, self.dt, self.switch_time)
         self._links = tuple(zip(_links(model), _links(self.gravity_model)))
+        # per chain, the configuration-independent products of _terms: M_hat, C_hat, B_hat of the model, G of the design
+        self._chain_consts = tuple(_consts(m)[:3] + (m.B1, m.B2) + _consts(g)[3:] for m, g in self._links)
         self._v_prev = None
         self._acc = [0.0] * self.n
 
@@ -171,14 +176,22 @@ class JointController(BlendedController):
         self._v_prev = dxs
         c = 1.0 - 1.0 / gains.alpha
         tc = [0.0] * n
-        for k, (link, grav) in enumerate(self._links):
-            i = 2 * k
+        cos, sin = math.cos, math.sin
+        for i, (m2l1c2, a22, k11, B1, B2, g1, g2) in zip(range(0, n, 2), self._chain_consts):
+            # two_link_model._terms(link) and its G with the design's products, inlined in its order (same bits)
             x0, x1, d0, d1 = xs[i], xs[i + 1], dxs[i], dxs[i + 1]
-            M11, M12, M22, C1, C2, _, _ = _terms(link, x0 - HIP_OFFSET, -x1, d0, -d1)
-            G1, G2 = _terms(grav, x0 - HIP_OFFSET, -x1, d0, -d1)[5:]
+            t1, t2, e2 = x0 - HIP_OFFSET, -x1, -d1
+            cq = cos(t2)
+            M11 = k11 + 2.0 * m2l1c2 * cq
+            M12 = a22 + m2l1c2 * cq
+            hs = m2l1c2 * sin(t2)
+            C1 = -hs * (2.0 * d0 * e2 + e2 * e2)
+            C2 = hs * d0 * d0
+            g12 = g2 * cos(t1 + t2)
+            G1 = g1 * cos(t1) + g12
             a0, a1 = acc[i], acc[i + 1]
-            tc[i] = G1 + c * ((M11 * a0 + (-M12) * a1) + C1 + link.B1 * d0)
-            tc[i + 1] = -G2 + c * (((-M12) * a0 + M22 * a1) + (-C2) + link.B2 * d1)
+            tc[i] = G1 + c * ((M11 * a0 + (-M12) * a1) + C1 + B1 * d0)
+            tc[i + 1] = -g12 + c * (((-M12) * a0 + a22 * a1) + (-C2) + B2 * d1)
         tau_hat = np.array(th)
         tau_c = np.array(tc)
         return Command(tau=np.array([a + b for a, b in zip(th, tc)]), tau_hat_h=tau_hat, tau_c=tau_c, enable=True)
