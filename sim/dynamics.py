@@ -140,18 +140,23 @@ class Chains:
         return qs, dqs
 
     def step(self, p, t, q, dq, u, h, pilot, end):
-        link = self.link
-        qs, dqs = zip(*(link.step(p, t, qi, dqi, ui, h, ci, None) for qi, dqi, ui, ci in zip(q, dq, u, pilot.chains)))
-        return qs, dqs
+        step = self.link.step
+        qs, dqs = [], []
+        for qi, dqi, ui, ci in zip(q, dq, u, pilot.chains):
+            qn, dqn = step(p, t, qi, dqi, ui, h, ci, None)
+            qs.append(qn)
+            dqs.append(dqn)
+        return tuple(qs), tuple(dqs)
 
     def joint(self, q, dq):
-        x: tuple = ()
-        v: tuple = ()
+        x: list = []
+        v: list = []
+        joint = self.link.joint
         for qi, dqi in zip(q, dq):
-            xi, vi = self.link.joint(qi, dqi)
+            xi, vi = joint(qi, dqi)
             x += xi
             v += vi
-        return x, v
+        return tuple(x), tuple(v)
 
     def pilot_at(self, pilot, t, end):
         s = pilot.sample(t)

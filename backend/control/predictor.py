@@ -120,6 +120,8 @@ class DmpPredictor:
         self._authority = 1.0
         self._e_hat = 0.0
         self._e_hat_ok = False
+        self._decay_key: tuple | None = None
+        self._decay = 0.0
         self._swing_w = 1.0
         self._pending = None
         self._started = False
@@ -205,10 +207,12 @@ class DmpPredictor:
                 kc, kb = p.k_c_hat, p.k_b_hat
                 if not self._e_hat_ok:
                     self._e_hat, self._e_hat_ok = tau_h / kc, True
-                decay = math.exp(-kc / kb * dt) if kb > 0 else 0.0
-                self._e_hat = self._e_hat * decay + (1.0 - decay) * tau_h / kc
-                de = (tau_h - kc * self._e_hat) / kb if kb > 0 else 0.0
-                pos, vel = theta + self._e_hat, dtheta + de
+                if self._decay_key != (dt, p):  # exp(-kc/kb dt): once per period and parameter set
+                    self._decay_key, self._decay = (dt, p), math.exp(-kc / kb * dt) if kb > 0 else 0.0
+                decay = self._decay
+                e_hat = self._e_hat = self._e_hat * decay + (1.0 - decay) * tau_h / kc
+                de = (tau_h - kc * e_hat) / kb if kb > 0 else 0.0
+                pos, vel = theta + e_hat, dtheta + de
         if not ok or not p.gate:
             return self._authority if not p.gate else 0.0
         if self._hold:
