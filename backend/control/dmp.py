@@ -216,6 +216,8 @@ class RhythmicDmp:
         self._old = None  # (ta, tb) of the weights being replaced
         self._mix = 1.0
         self._mix_rate = 1.0
+        self._decay_key: tuple | None = None  # (tau, dt) of the cached (a, exp(-a dt)) of step()
+        self._a = self._ead = 0.0
 
     # -- features and forcing ----------------------------------------------
     def features(self, z, ku):
@@ -291,14 +293,25 @@ class RhythmicDmp:
 
     def step(self, phi: float, z: float, ku: float, dt: float, tau: float) -> tuple[float, float]:
         """Advance eq. 2 by ``dt`` to the phase ``phi`` (already advanced); returns (theta_hat, dtheta_hat)."""
-        f1 = self.forcing(phi, z, ku)
+        if self._old is None:  # forcing(), inlined (no changeover in progress)
+            x = phi * self._scale
+            i = int(x)
+            fr = x - i
+            ta, tb = self._ta, self._tb
+            a = ta[i] + fr * (ta[i + 1] - ta[i])
+            b = tb[i] + fr * (tb[i + 1] - tb[i])
+            f1 = a * z + b * (ku if self.p.features == "zu" else self._sqrtE0)
+        else:
+            f1 = self.forcing(phi, z, ku)
         f0 = f1 if self._f is None else self._f
         beta, thm = self.p.beta, self.p.theta_m
-        a = beta / tau
+        if self._decay_key != (tau, dt):  # a = beta / tau and exp(-a dt): once per period
+            a = beta / tau
+            self._decay_key, self._a, self._ead = (tau, dt), a, math.exp(-a * dt)
+        a, ead = self._a, self._ead
         # theta' = a (x*(t) - theta), x* = theta_m + f / beta, linear over the step
         x0 = thm + f0 / beta
         r = (f1 - f0) / (beta * dt)
-        ead = math.exp(-a * dt)
         th = x0 + r * dt - r / a + (self.theta_hat - x0 + r / a) * ead
         self.theta_hat = th
         self.dtheta_hat = (beta * (thm - th) + f1) / tau
