@@ -267,3 +267,42 @@ def test_urdf_loads_with_yourdfpy_and_its_kinematics_match():
     assert link.inertial.mass == pytest.approx(leg.m)
     assert link.inertial.inertia[1, 1] + leg.m * leg.l**2 == pytest.approx(leg.J)  # parallel axis: J about the joint
     assert -link.inertial.origin[2, 3] == pytest.approx(leg.l)
+
+
+def test_unrolled_rk4_is_the_textbook_rk4_of_accel_to_the_last_bit():
+    """sim._two_link_rk4.rk4_step unrolls _accel four times for speed: the same numbers, bit for bit."""
+    from sim._two_link_rk4 import HIP_OFFSET, _accel, rk4_step
+
+    def reference(p, t, q, dq, tau, h, pilot):
+        (t1, t2), (d1, d2), h2 = q, dq, 0.5 * h
+        if pilot is None:
+            kc = kb = 0.0
+            u = ((tau[0], tau[1]),) * 3
+        else:
+            kc, kb = p.k_c, p.k_b
+            u = []
+            for ts in (t, t + h2, t + h):
+                hh, kk, dh, dk = pilot.sample(ts)
+                u.append((tau[0] + kc * (hh - HIP_OFFSET) + kb * dh, tau[1] - kc * kk - kb * dk))
+        a1, b1 = _accel(p, t1, t2, d1, d2, *u[0], kc, kb)
+        x1, x2, v1, v2 = t1 + h2 * d1, t2 + h2 * d2, d1 + h2 * a1, d2 + h2 * b1
+        a2, b2 = _accel(p, x1, x2, v1, v2, *u[1], kc, kb)
+        y1, y2, w1, w2 = t1 + h2 * v1, t2 + h2 * v2, d1 + h2 * a2, d2 + h2 * b2
+        a3, b3 = _accel(p, y1, y2, w1, w2, *u[1], kc, kb)
+        z1, z2, s1, s2 = t1 + h * w1, t2 + h * w2, d1 + h * a3, d2 + h * b3
+        a4, b4 = _accel(p, z1, z2, s1, s2, *u[2], kc, kb)
+        h6 = h / 6.0
+        return (
+            (t1 + h6 * (d1 + 2.0 * v1 + 2.0 * w1 + s1), t2 + h6 * (d2 + 2.0 * v2 + 2.0 * w2 + s2)),
+            (d1 + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4), d2 + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)),
+        )
+
+    rng = np.random.default_rng(11)
+    p = TwoLinkParams()
+    for pilot in (None, GaitPilot(GaitParams())):
+        for _ in range(200):
+            t = float(rng.uniform(0.0, 5.0))
+            q = tuple(float(v) for v in rng.uniform(-1.5, 1.5, 2))
+            dq = tuple(float(v) for v in rng.uniform(-6.0, 6.0, 2))
+            tau = tuple(float(v) for v in rng.uniform(-30.0, 30.0, 2))
+            assert rk4_step(p, t, q, dq, tau, 1e-3, pilot) == reference(p, t, q, dq, tau, 1e-3, pilot)
