@@ -137,7 +137,8 @@ class Engine:
             self._advance()
             return ZERO_COMMAND
         try:
-            gains = self._slewed_gains()
+            # the settled case inline (no new value, no blend under way): one identity test a tick
+            gains = self._gains if (self.store.current is self._target and self._slew_s >= 1.0) else self._slewed_gains()
             pred = self.predictor.step(state, self.dt, gains)
             cmd = self.controller.step(state, pred, gains)
         except Exception as exc:
@@ -152,9 +153,11 @@ class Engine:
         except Exception as exc:
             self._note(exc)
             safety.trip("plant_fault", f"{type(exc).__name__}: {exc}")
-        if self.sink is not None:
-            self.sink(state, pred, cmd, safety.fault_code)
-        self._advance()
+        sink = self.sink
+        if sink is not None:
+            sink(state, pred, cmd, 0 if safety.fault is None else safety.fault_code)
+        self.ticks = ticks = self.ticks + 1
+        self.t = ticks * self.dt  # as _advance: no accumulated rounding
         return cmd
 
     def run_lockstep(self, n_ticks: int, progress: Callable[[int], None] | None = None) -> None:

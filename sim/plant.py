@@ -21,6 +21,7 @@ from backend.types import Command, PlantState
 
 from . import dynamics as _dyn
 from .leg import LegParams
+from .leg import rk4_step as _rk4_one_dof
 from .sensing import GaitEventSensor
 
 __all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing", "delayed"]
@@ -140,8 +141,10 @@ class SimPlant:
         self._tau = 0.0 if n == 1 else dyn.model_tau((0.0,) * n)
         self._cycle = 0
         self._events = GaitEventSensor.from_sensors(self.sensors)
+        self._rhythmic = None
         if not hasattr(self.pilot, "contact"):
             self._events.reset(0.0, self.pilot.phase(0.0))
+            self._rhythmic = self.pilot
         self._first = True
         self._stance = False
         self._rng = np.random.default_rng(self.sensors.seed)
@@ -158,16 +161,25 @@ class SimPlant:
 
     def read(self, t: float, dt: float) -> PlantState:
         end = None
-        if t > self._t:
-            n = max(1, round((t - self._t) / self.dt)) * self.substeps
-            h = (t - self._t) / n
-            q, dq, t0 = self._q, self._dq, self._t
-            step, leg, tau, pilot = self.dynamics.step, self.leg, self._tau, self.pilot
+        dyn = self.dynamics
+        one_dof = dyn is _dyn.ONE_DOF
+        t0 = self._t
+        if t > t0:
+            n = max(1, round((t - t0) / self.dt)) * self.substeps
+            h = (t - t0) / n
+            q, dq = self._q, self._dq
+            # eq. 8: sim.leg.rk4_step itself (what ONE_DOF.step calls), one call a step fewer
+            step, leg, tau, pilot = (_rk4_one_dof if one_dof else dyn.step), self.leg, self._tau, self.pilot
             end = self._pilot_end
-            for i in range(n):
-                q, dq = step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
+            if n == 1:
+                q, dq = step(leg, t0, q, dq, tau, h, pilot, end)
+            else:
+                for i in range(n):
+                    q, dq = step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
             self._q, self._dq, self._t = q, dq, t
-        xh, vh = self.dynamics.pilot_at(self.pilot, self._t, end)
+        if one_dof and end is not None:  # ONE_DOF.pilot_at: the last RK4 stage sampled the pilot at t already
+            return self._measure(end[0], end[1])
+        xh, vh = dyn.pilot_at(self.pilot, self._t, end)
         return self._measure(xh, vh)
 
     def write(self, cmd: Command) -> None:
@@ -204,6 +216,8 @@ class SimPlant:
         spurious events) wraps this one call.
         """
         pilot = self.pilot
+        if pilot is self._rhythmic:  # the 1-DOF rig's case, without looking for ``contact`` every tick
+            return self._events.update(t, pilot.phase(t)), False
         contact = getattr(pilot, "contact", None)
         if contact is not None:
             stance = contact(t)

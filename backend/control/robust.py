@@ -141,19 +141,21 @@ class RobustPredictor:
         if ph.step(state.t, dt, bool(state.gait_event)):
             self._end_cycle(gains)
         # the pilot's lead over the exoskeleton now
-        if p.error_source == "angle" or math.isnan(state.tau_h):
+        tau_h = state.tau_h
+        if tau_h != tau_h or p.error_source == "angle":  # tau_h != tau_h: NaN, no torque sensor
             e, de = state.theta_h - state.theta, state.dtheta_h - state.dtheta
             ok = not (math.isnan(e) or math.isnan(de))
         else:
-            tau_h = state.tau_h
             kc, kb = p.k_c_hat, p.k_b_hat
             if not self._e_ok:
                 self._e, self._e_ok = tau_h / kc, True
-
-            self._e = e = self._e * self._decay + (1.0 - self._decay) * tau_h / kc
+            decay = self._decay
+            self._e = e = self._e * decay + (1.0 - decay) * tau_h / kc
             de = (tau_h - kc * e) / kb if kb > 0 else 0.0
             ok = True
-        x = (ph.phi % TWO_PI) * self._scale
+        phi = ph.phi
+        phi_w = phi % TWO_PI
+        x = phi_w * self._scale
         i = int(x)
         fr = x - i
         td, tdd = self._tab
@@ -169,8 +171,8 @@ class RobustPredictor:
                 d = od[i] + fr * (od[i + 1] - od[i]) + m * (d - od[i] - fr * (od[i + 1] - od[i]))
                 dd = odd[i] + fr * (odd[i + 1] - odd[i]) + m * (dd - odd[i] - fr * (odd[i + 1] - odd[i]))
         if not ok:  # nothing tells where the pilot is: SAC
-            self._buf.append((ph.phi, math.nan, 0.0, math.nan))
-            return Prediction(phi=ph.phi % TWO_PI, omega=ph.omega, theta_hat=state.theta, dtheta_hat=state.dtheta, authority=0.0)
+            self._buf.append((phi, math.nan, 0.0, math.nan))
+            return Prediction(phi_w, ph.omega, state.theta, state.dtheta, 0.0)
         # the lead gate
         a = self._a
         if not ph.confident or abs(e) > p.lead_gate_floor + p.lead_gate_k * self._e_max:
@@ -183,13 +185,12 @@ class RobustPredictor:
         self.authority_sum += a
         self.ticks += 1
         lead = a * d
-        if len(self._buf) < self._cap:
-            self._buf.append((ph.phi, e, lead, state.tau_h))
+        buf = self._buf
+        if len(buf) < self._cap:
+            buf.append((phi, e, lead, tau_h))
         g = self._g
-        return Prediction(
-            phi=ph.phi % TWO_PI, omega=ph.omega, theta_hat=state.theta + g * e + lead,
-            dtheta_hat=state.dtheta + g * de + a * ph.omega * dd, authority=1.0,
-        )
+        omega = ph.omega
+        return Prediction(phi_w, omega, state.theta + g * e + lead, state.dtheta + g * de + a * omega * dd, 1.0)
 
     # -- per cycle of the estimated phase ------------------------------------------------------
     def _end_cycle(self, gains: Gains) -> None:
