@@ -62,12 +62,14 @@ def rk4_step(
     h: float,
     pilot: Callable[[float], tuple[float, float]] | None,
     pilot_end: list | None = None,
+    pilot_start: list | None = None,
 ) -> tuple[float, float]:
     """One classical Runge-Kutta step of eq. 8 (+ eq. 13) with ``tau`` held over ``h``.
 
     The pilot is evaluated once per distinct stage time (t, t + h/2, t + h); the
     sample at t + h is stored in ``pilot_end[0:2]`` when a list is given (the
-    plant's sensors reuse it).
+    plant's sensors reuse it).  ``pilot_start[0:2]``, when given, is the pilot's
+    sample at t (the last step's end: a pilot is a function of time), not asked again.
 
     Args:
         pilot: t -> (theta_h, dtheta_h); None for the free (uncoupled) leg.
@@ -83,7 +85,7 @@ def rk4_step(
     else:
         kc, kb = p.k_c, p.k_b
         # eq. 13 split: the pilot part of tau_h is known in advance at each stage time
-        xh, vh = pilot(t)
+        xh, vh = pilot(t) if pilot_start is None else (pilot_start[0], pilot_start[1])
         u1 = tau + kc * xh + kb * vh
         xh, vh = pilot(t + h2)
         u2 = tau + kc * xh + kb * vh

@@ -157,6 +157,7 @@ class SimPlant:
             self.truth = TrueState(0.0, np.array(xh), np.array(vh), np.array(xh), np.array(vh), np.zeros(n))
         s = self.sensors
         self._pilot_end = [0.0, 0.0]
+        self._end_t: float | None = None  # time of the sample in _pilot_end (None: not to be reused)
         self._ideal = not (s.encoder_counts or s.velocity_noise or s.torque_noise or s.delay_ticks)
 
     def read(self, t: float, dt: float) -> PlantState:
@@ -171,9 +172,12 @@ class SimPlant:
             # eq. 8: sim.leg.rk4_step itself (what ONE_DOF.step calls), one call a step fewer
             step, leg, tau, pilot = (_rk4_one_dof if one_dof else dyn.step), self.leg, self._tau, self.pilot
             end = self._pilot_end
-            if n == 1:
-                q, dq = step(leg, t0, q, dq, tau, h, pilot, end)
+            if n == 1 and one_dof:
+                # the pilot's sample at t0 is the last step's end sample when that step ended at t0 exactly
+                q, dq = step(leg, t0, q, dq, tau, h, pilot, end, end if self._end_t == t0 else None)
+                self._end_t = t0 + h
             else:
+                self._end_t = None
                 for i in range(n):
                     q, dq = step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
             self._q, self._dq, self._t = q, dq, t
@@ -247,10 +251,14 @@ class SimPlant:
         tau_h = leg.k_c * (xh - x) + leg.k_b * (vh - v)
         tr = self.truth
         tr.t, tr.theta, tr.dtheta, tr.theta_h, tr.dtheta_h, tr.tau_h = t, x, v, xh, vh, tau_h
-        event, stance = self._gait(t)
-        s = self.sensors
+        pilot = self.pilot
+        if pilot is self._rhythmic:  # _gait's first case, inline: the 1-DOF rig's plantar sensor
+            event, stance = self._events.update(t, pilot.phase(t)), False
+        else:
+            event, stance = self._gait(t)
         if self._ideal:
             return PlantState(t, x, v, xh, vh, tau_h, event, stance)
+        s = self.sensors
         if s.encoder_counts:
             q = 2.0 * math.pi / s.encoder_counts
             x = round(x / q) * q

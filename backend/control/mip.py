@@ -114,7 +114,11 @@ class MipController(BlendedController):
 
     def step(self, state: PlantState, pred: Prediction, gains: Gains) -> Command:
         th, dth = state.theta, state.dtheta
-        a = self.blend.advance() * pred.authority  # no torque step on a mode switch
+        blend = self.blend
+        w = blend.weight
+        if w != blend.target:  # a mode switch under way (ModeBlend.advance)
+            w = blend.advance()
+        a = w * pred.authority  # no torque step on a mode switch
         # eq. 6: tau_hat_h = k_s (theta_hat_h - theta) + k_d (dtheta_hat_h - dtheta)
         tau_hat = 0.0 if a == 0.0 else a * (gains.k_s * (pred.theta_hat - th) + gains.k_d * (pred.dtheta_hat - dth))
         m = self.model
@@ -130,4 +134,4 @@ class MipController(BlendedController):
         else:
             ddth = self.accel.update(dth)
             tau_c = grav + c * (m.J_hat * ddth + m.B_hat * dth)  # eq. 7
-        return Command(tau=tau_hat + tau_c, tau_hat_h=tau_hat, tau_c=tau_c, enable=True)
+        return Command(tau_hat + tau_c, tau_hat, tau_c, True)
