@@ -33,6 +33,7 @@ more (docs/PAPER.md); what beats 2x is delta.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Callable
 
@@ -138,7 +139,7 @@ class RobustPredictor:
             self._apply(self._pending.result())
             self._pending = None
         ph = self.phase
-        if ph.step(state.t, dt, bool(state.gait_event)):
+        if ph.step(state.t, dt, state.gait_event):  # 0/1: step only tests its truth
             self._end_cycle(gains)
         # the pilot's lead over the exoskeleton now
         tau_h = state.tau_h
@@ -273,7 +274,8 @@ class _LeadJob:
         n = len(self.buf)
         if n < 16:
             return None
-        data = np.array(self.buf, dtype=float).T
+        # rows (phi, e, lead, tau_h) -> (4, n): fromiter over the flattened rows is ~2x np.array of tuples
+        data = np.fromiter(itertools.chain.from_iterable(self.buf), dtype=float, count=4 * n).reshape(n, 4).T
         ph = data[0] - self.base
         if np.any(np.isnan(data[1])) or ph.min() < -0.5 or ph.max() > TWO_PI + 0.5:
             return None  # sensor gaps or a re-lock inside the cycle: not a clean cycle
