@@ -141,10 +141,11 @@ class SimPlant:
         self._tau = 0.0 if n == 1 else dyn.model_tau((0.0,) * n)
         self._cycle = 0
         self._events = GaitEventSensor.from_sensors(self.sensors)
-        self._rhythmic = None
+        self._rhythmic = self._sample = None  # a pilot without feet (``contact``) and its bound __call__
         if not hasattr(self.pilot, "contact"):
             self._events.reset(0.0, self.pilot.phase(0.0))
             self._rhythmic = self.pilot
+            self._sample = self.pilot.__call__
         self._first = True
         self._stance = False
         self._rng = np.random.default_rng(self.sensors.seed)
@@ -173,6 +174,8 @@ class SimPlant:
             step, leg, tau, pilot = (_rk4_one_dof if one_dof else dyn.step), self.leg, self._tau, self.pilot
             end = self._pilot_end
             if n == 1 and one_dof:
+                if pilot is self._rhythmic and pilot is not None:
+                    pilot = self._sample  # its bound __call__: ~50 ns a call less than calling the instance
                 # the pilot's sample at t0 is the last step's end sample when that step ended at t0 exactly
                 q, dq = step(leg, t0, q, dq, tau, h, pilot, end, end if self._end_t == t0 else None)
                 self._end_t = t0 + h
