@@ -163,10 +163,14 @@ class Engine:
     def run_lockstep(self, n_ticks: int, progress: Callable[[int], None] | None = None) -> None:
         """Run ``n_ticks`` ticks back to back (offline clock)."""
         tick = self.tick
+        if progress is None:
+            for _ in range(n_ticks):
+                tick()
+            return
         every = max(1, n_ticks // 100)
         for i in range(n_ticks):
             tick()
-            if progress is not None and i % every == 0:
+            if i % every == 0:
                 progress(i)
 
     # -- helpers -----------------------------------------------------------
