@@ -175,3 +175,37 @@ def test_closed_form_lwr_equals_the_incremental_recursion(lam):
     a.learn(phi, z, ku, y, lam=lam, incremental=True)
     b.learn(phi, z, ku, y, lam=lam)
     assert np.max(np.abs(a.w - b.w)) < 1e-9 * np.max(np.abs(a.w))
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+@pytest.mark.parametrize("pilot", [SinePilot(), MultiPilot()], ids=["sine", "multi"])
+def test_sim_plant_steps_exactly_as_the_one_dof_dynamics_interface(pilot, substeps):
+    """SimPlant's 1-DOF read (RK4 called directly, the pilot's start sample reused from the
+    last step's end) gives bit for bit the state of stepping ``dynamics.ONE_DOF`` by hand."""
+    from backend.types import Command
+    from sim.dynamics import ONE_DOF
+    from sim.plant import SimPlant
+
+    dt = 1e-3
+    plant = SimPlant(pilot, dt=dt, substeps=substeps)
+    leg = plant.leg
+    q, dq = ONE_DOF.initial(pilot)
+    tau, end, t0 = 0.0, [0.0, 0.0], 0.0
+    worst = 0.0
+    for k in range(3000):
+        t = k * dt
+        st = plant.read(t, dt)
+        e = None
+        if t > t0:
+            n = max(1, round((t - t0) / dt)) * substeps
+            h = (t - t0) / n
+            for i in range(n):
+                q, dq = ONE_DOF.step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
+            e, t0 = end, t
+        xh, vh = ONE_DOF.pilot_at(pilot, t, e)
+        assert (st.theta, st.dtheta, st.theta_h, st.dtheta_h) == (q, dq, xh, vh), f"tick {k}"
+        assert st.tau_h == leg.k_c * (xh - q) + leg.k_b * (vh - dq)
+        worst = max(worst, abs(xh - q))
+        tau = 2.0 * math.sin(7.0 * t)  # a torque that changes every tick, held over the next
+        plant.write(Command(tau=tau))
+    assert worst > 1e-3  # the leg really moved against its pilot
