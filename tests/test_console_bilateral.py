@@ -24,6 +24,7 @@ from fastapi.testclient import TestClient
 
 from console.live.runtime import Runtime
 from console.recording.recorder import read_scalars
+from console.security import Security
 from console.web.api import create_app
 from sim.legs import leg_spec
 
@@ -45,16 +46,17 @@ def walk(tmp_path_factory):
 
     out: dict = {}
     with Runtime(recordings=tmp_path_factory.mktemp("recordings"), leg="bilateral") as rt:
-        with TestClient(create_app(rt)) as client:
+        sec = Security.create(ports=(8000,))
+        with TestClient(create_app(rt, security=sec), base_url="http://127.0.0.1:8000", headers=sec.bearer()) as client:
             out["idle"] = client.get("/api/status").json()
             out["bad_pilot"] = client.post("/api/trials", json={"leg": "bilateral", "pilot": "sine"})
-            view = ConsoleView(rt, port=_free_port()).start()
+            view = ConsoleView(rt, port=_free_port(), security=sec).start()
             try:
                 r = client.post("/api/trials", json={"controller": "mip"})
                 out["start"] = r
                 number = r.json().get("number")
                 samples = []
-                with client.websocket_connect("/api/telemetry?rate=50") as ws:
+                with client.websocket_connect("ws://127.0.0.1:8000/api/telemetry?rate=50") as ws:
                     out["hello"] = json.loads(ws.receive_text())
                     t0 = time.time()
                     while len(samples) < 10 and time.time() - t0 < 5:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from backend.params import ParameterError
-from console.live.runtime import Runtime
+from console.live.runtime import Conflict, Runtime
 
 pytestmark = pytest.mark.slow
 
@@ -55,7 +55,7 @@ def played(tmp_path_factory):
         out["pilots_without_file"] = rt.pilots
         try:
             rt.start_trial(pilot="file")
-        except ParameterError as exc:
+        except Conflict as exc:  # the console's configuration, not a bad name: 409
             out["file_without_file"] = str(exc)
     return out
 

@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
+from console.security import current_principal
+
 __all__ = ["Conflict", "EngineUnavailable", "Event", "EventLog"]
 
 
@@ -35,6 +37,8 @@ class Event:
     source: str
     text: str
     data: dict = field(default_factory=dict)
+    who: dict | None = None
+    """Who caused it: ``{"role", "address", "client", "agent"}`` (console.security), None for the console itself."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -72,10 +76,14 @@ class EventLog:
         return ev
 
     def _emit(self, ev: Event) -> None:
+        who = current_principal() if ev.who is None else None
+        if who is not None:  # who acts in this request / GUI callback (console.security)
+            ev = dataclasses.replace(ev, who=who.to_dict())
         self.events.append(ev)
         rec = self._recorder
-        if rec is not None and ev.kind not in ("gain", "sim"):  # gain changes are logged with their values
-            rec.log_text(f"[{ev.kind}] {ev.source}: {ev.text}", level="WARN" if ev.kind == "fault" else "INFO")
+        by = f" [{who.label}]" if who is not None else ""
+        if rec is not None and (ev.kind not in ("gain", "sim") or by):  # gain values are logged by log_gain_changes; who changed them here
+            rec.log_text(f"[{ev.kind}] {ev.source}{by}: {ev.text}", level="WARN" if ev.kind == "fault" else "INFO")
         for fn in list(self._subscribers):
             try:
                 fn(ev)

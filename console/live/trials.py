@@ -283,9 +283,11 @@ class TrialLifecycle:
         return PILOTS if self.pilot_file else tuple(p for p in PILOTS if p != "file")
 
     def _check_pilot(self, pilot: str) -> None:
+        """ParameterError for a name no console knows; Conflict for ``file`` on a console without a file (409)."""
+        if pilot == "file" and not self.pilot_file:
+            raise Conflict("pilot 'file' needs a console started with `mipexo serve --pilot-file PATH`")
         if pilot not in self.pilots:
-            why = " (`file` needs `mipexo serve --pilot-file PATH`)" if pilot == "file" else ""
-            raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, self.pilots)) + why)
+            raise ParameterError("pilot", pilot, "one of " + ", ".join(map(repr, self.pilots)))
 
     def set_pilot(self, pilot: str, *, source: str = "api") -> None:
         self._check_pilot(pilot)

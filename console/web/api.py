@@ -30,8 +30,12 @@ from fastapi.responses import JSONResponse
 
 from backend.params import ParameterError
 from backend.telemetry import CommandError
+from console import security as _security
 from console.live.events import EngineUnavailable
 from console.live.runtime import Conflict, Runtime
+from console.web._allow import install_allow_header
+from console.web._openapi import document_responses
+from console.web.docs import install_docs
 from console.web.models import GainsUpdate, SimUpdate, model_from_params
 from console.web.routers import (
     _param_error,
@@ -52,13 +56,27 @@ from console.web.telemetry_ws import (
 __all__ = ["create_app", "get_runtime", "model_from_params", "GainsUpdate", "SimUpdate", "ApiServerThread", "sample_json", "SAMPLE_KEYS", "JOINT_KEYS"]
 
 # -- factory -----------------------------------------------------------------------------
-def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], Runtime] | None = None) -> FastAPI:
+def _notifier(rt: Runtime):
+    """Control changes (console.security) go into the runtime's event log and recording."""
+    return lambda kind, text, data: rt.notify(kind, "console", text, **data)
+
+
+def create_app(
+    runtime: Runtime | None = None,
+    *,
+    runtime_factory: Callable[[], Runtime] | None = None,
+    security: "_security.Security | None" = None,
+) -> FastAPI:
     """The console's FastAPI app.
 
     Args:
         runtime: a started runtime the caller owns (the app does not close it).
         runtime_factory: builds and starts a runtime at startup; the app closes it at shutdown.
+        security: tokens, allowlists and control lease (console.security), shared with the view;
+            default: new random tokens and no allowed port yet (:class:`ApiServerThread` adds its own),
+            i.e. closed until configured.
     """
+    sec = security if security is not None else _security.Security.create()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -66,6 +84,7 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
         if getattr(app.state, "runtime", None) is None and runtime_factory is not None:
             owned = await asyncio.to_thread(runtime_factory)
             app.state.runtime = owned
+            sec.bind_events(_notifier(owned))
         try:
             yield
         finally:
@@ -78,8 +97,16 @@ def create_app(runtime: Runtime | None = None, *, runtime_factory: Callable[[], 
         version="0.1.0",
         summary="Live exoskeleton engine (MIP / SAC): status, gains, trials, e-stop, recordings, telemetry.",
         lifespan=lifespan,
+        docs_url=None,  # served from local assets below (no CDN)
+        redoc_url=None,
     )
+    install_docs(app)
+    install_allow_header(app)
+    document_responses(app)
     app.state.runtime = runtime
+    if runtime is not None:
+        sec.bind_events(_notifier(runtime))
+    _security.install(app, sec)
 
     @app.exception_handler(ParameterError)
     async def _on_param_error(request: Request, exc: ParameterError):
@@ -123,7 +150,11 @@ class ApiServerThread:
         import uvicorn
 
         self.host, self.port = host, port
-        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on"))
+        sec = app.state.security
+        sec.add_port(port)
+        tls = {"ssl_certfile": sec.tls_cert, "ssl_keyfile": sec.tls_key} if sec.tls_cert else {}
+        self.scheme = sec.scheme
+        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on", **tls))
         self.thread = threading.Thread(target=self.server.run, name="mipexo-api", daemon=True)
 
     def start(self, timeout: float = 10.0) -> "ApiServerThread":
@@ -137,7 +168,7 @@ class ApiServerThread:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        return f"{self.scheme}://{self.host}:{self.port}"
 
     def stop(self) -> None:
         self.server.should_exit = True
