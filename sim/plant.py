@@ -21,6 +21,7 @@ from backend.types import Command, PlantState
 
 from . import dynamics as _dyn
 from .leg import LegParams
+from .leg import rk4_step as _rk4_one_dof
 from .sensing import GaitEventSensor
 
 __all__ = ["SensorParams", "SimPlant", "TrueState", "check_timing", "delayed"]
@@ -140,8 +141,11 @@ class SimPlant:
         self._tau = 0.0 if n == 1 else dyn.model_tau((0.0,) * n)
         self._cycle = 0
         self._events = GaitEventSensor.from_sensors(self.sensors)
+        self._rhythmic = self._sample = None  # a pilot without feet (``contact``) and its bound __call__
         if not hasattr(self.pilot, "contact"):
             self._events.reset(0.0, self.pilot.phase(0.0))
+            self._rhythmic = self.pilot
+            self._sample = self.pilot.__call__
         self._first = True
         self._stance = False
         self._rng = np.random.default_rng(self.sensors.seed)
@@ -154,20 +158,35 @@ class SimPlant:
             self.truth = TrueState(0.0, np.array(xh), np.array(vh), np.array(xh), np.array(vh), np.zeros(n))
         s = self.sensors
         self._pilot_end = [0.0, 0.0]
+        self._end_t: float | None = None  # time of the sample in _pilot_end (None: not to be reused)
         self._ideal = not (s.encoder_counts or s.velocity_noise or s.torque_noise or s.delay_ticks)
 
     def read(self, t: float, dt: float) -> PlantState:
         end = None
-        if t > self._t:
-            n = max(1, round((t - self._t) / self.dt)) * self.substeps
-            h = (t - self._t) / n
-            q, dq, t0 = self._q, self._dq, self._t
-            step, leg, tau, pilot = self.dynamics.step, self.leg, self._tau, self.pilot
+        dyn = self.dynamics
+        one_dof = dyn is _dyn.ONE_DOF
+        t0 = self._t
+        if t > t0:
+            n = max(1, round((t - t0) / self.dt)) * self.substeps
+            h = (t - t0) / n
+            q, dq = self._q, self._dq
+            # eq. 8: sim.leg.rk4_step itself (what ONE_DOF.step calls), one call a step fewer
+            step, leg, tau, pilot = (_rk4_one_dof if one_dof else dyn.step), self.leg, self._tau, self.pilot
             end = self._pilot_end
-            for i in range(n):
-                q, dq = step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
+            if n == 1 and one_dof:
+                if pilot is self._rhythmic and pilot is not None:
+                    pilot = self._sample  # its bound __call__: ~50 ns a call less than calling the instance
+                # the pilot's sample at t0 is the last step's end sample when that step ended at t0 exactly
+                q, dq = step(leg, t0, q, dq, tau, h, pilot, end, end if self._end_t == t0 else None)
+                self._end_t = t0 + h
+            else:
+                self._end_t = None
+                for i in range(n):
+                    q, dq = step(leg, t0 + i * h, q, dq, tau, h, pilot, end)
             self._q, self._dq, self._t = q, dq, t
-        xh, vh = self.dynamics.pilot_at(self.pilot, self._t, end)
+        if one_dof and end is not None:  # ONE_DOF.pilot_at: the last RK4 stage sampled the pilot at t already
+            return self._measure(end[0], end[1])
+        xh, vh = dyn.pilot_at(self.pilot, self._t, end)
         return self._measure(xh, vh)
 
     def write(self, cmd: Command) -> None:
@@ -204,6 +223,8 @@ class SimPlant:
         spurious events) wraps this one call.
         """
         pilot = self.pilot
+        if pilot is self._rhythmic:  # the 1-DOF rig's case, without looking for ``contact`` every tick
+            return self._events.update(t, pilot.phase(t)), False
         contact = getattr(pilot, "contact", None)
         if contact is not None:
             stance = contact(t)
@@ -233,10 +254,14 @@ class SimPlant:
         tau_h = leg.k_c * (xh - x) + leg.k_b * (vh - v)
         tr = self.truth
         tr.t, tr.theta, tr.dtheta, tr.theta_h, tr.dtheta_h, tr.tau_h = t, x, v, xh, vh, tau_h
-        event, stance = self._gait(t)
-        s = self.sensors
+        pilot = self.pilot
+        if pilot is self._rhythmic:  # _gait's first case, inline: the 1-DOF rig's plantar sensor
+            event, stance = self._events.update(t, pilot.phase(t)), False
+        else:
+            event, stance = self._gait(t)
         if self._ideal:
             return PlantState(t, x, v, xh, vh, tau_h, event, stance)
+        s = self.sensors
         if s.encoder_counts:
             q = 2.0 * math.pi / s.encoder_counts
             x = round(x / q) * q
