@@ -123,7 +123,7 @@ class SessionPatch(BaseModel):
 
 class ActiveSession(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    session: Optional[int] = Field(None, ge=1, le=ROW_ID_MAX, description="session id, or null: trials filed under no session")
+    session: Optional[int] = Field(None, strict=True, ge=1, le=ROW_ID_MAX, description="session id, or null: trials filed under no session")
 
 
 class NotesIn(BaseModel):
