@@ -17,7 +17,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi import Path as FastApiPath
 from fastapi.responses import FileResponse
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool, field_validator
 from starlette.requests import HTTPConnection
 
 from backend.gains import Gains
@@ -61,6 +61,13 @@ def _guard(fn):
         raise HTTPException(404, str(exc.args[0] if exc.args else exc)) from None
     except CatalogError as exc:
         raise HTTPException(503, str(exc)) from None
+
+
+def _no_bool(v):
+    """JSON's true is no id (lax int would take it as 1; 4450.0 stays an integer, as JSON Schema says)."""
+    if isinstance(v, bool):
+        raise ValueError("must be an integer, not a boolean")
+    return v
 
 
 def _iso_date(v: str) -> str:
@@ -123,7 +130,9 @@ class SessionPatch(BaseModel):
 
 class ActiveSession(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    session: Optional[int] = Field(None, strict=True, ge=1, le=ROW_ID_MAX, description="session id, or null: trials filed under no session")
+    session: Optional[int] = Field(None, ge=1, le=ROW_ID_MAX, description="session id, or null: trials filed under no session")
+
+    _session_not_bool = field_validator("session", mode="before")(staticmethod(_no_bool))
 
 
 class NotesIn(BaseModel):
