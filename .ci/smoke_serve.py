@@ -8,11 +8,13 @@ the console's output) on any failure.
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -25,9 +27,13 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
+TOKEN: list[str] = []  # the operator's token, read from the URL serve prints (as a user would)
+
+
 def _call(url: str, method: str = "GET", body: dict | None = None) -> dict:
     data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
+    headers = {"Content-Type": "application/json", **({"Authorization": f"Bearer {TOKEN[0]}"} if TOKEN else {})}
+    req = urllib.request.Request(url, data=data, method=method, headers=headers)
     try:
         with urllib.request.urlopen(req, timeout=10) as r:
             return json.loads(r.read())
@@ -40,8 +46,22 @@ def main(exe: str) -> int:
     rec = Path(tempfile.mkdtemp(prefix="mipexo-smoke-"))
     proc = subprocess.Popen([exe, "serve", "--api-port", str(api), "--viser-port", str(view), "--recordings", str(rec)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     base = f"http://127.0.0.1:{api}/api"
+    out: list[str] = []
+
+    def _read() -> None:  # the console's output, kept for the failure report; the view URL carries the token
+        for line in proc.stdout:
+            out.append(line)
+            m = re.search(r"view \(viser\):\s+\S+\?token=([A-Za-z0-9_-]+)", line)
+            if m and not TOKEN:
+                TOKEN.append(m.group(1))
+
+    threading.Thread(target=_read, daemon=True).start()
     try:
         deadline = time.monotonic() + 90
+        while not TOKEN:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("serve printed no view URL with a token")
+            time.sleep(0.2)
         while True:
             try:
                 st = _call(f"{base}/status")
@@ -71,7 +91,8 @@ def main(exe: str) -> int:
     except Exception as exc:
         if proc.poll() is None:
             proc.kill()
-        print(f"serve smoke FAILED: {exc}\n--- console output ---\n{proc.stdout.read()}", file=sys.stderr)
+        time.sleep(0.5)
+        print(f"serve smoke FAILED: {exc}\n--- console output ---\n{''.join(out)}", file=sys.stderr)
         return 1
 
 
