@@ -42,7 +42,7 @@ def played(tmp_path_factory):
         out["pilots"] = rt.pilots
         for ctrl in ("sac", "mip"):
             trial = rt.start_trial(controller=ctrl)
-            time.sleep(max(0.0, TRIAL_S - rt.status()["trial_time"]))
+            time.sleep(TRIAL_S + 0.2)  # wall clock: the status' trial_time may still be the last trial's
             done = rt.stop_trial()
             out[ctrl] = {"trial": trial, "h": rt.history.last(int(done["ticks"]))}
         try:
